@@ -1,0 +1,230 @@
+"""Headless simulation: the loop body of the live engine, run as fast as the CPU allows.
+
+``run_rendered`` drives a rig driver and the :class:`~engine.haptics.HapticRenderer` with
+the same call order as the live loop (read → update → write), with a virtual rider as the
+person in the chair. Every tick is recorded into typed arrays (8 bytes a value; a Python
+list of floats would cost four times that). ``run_reference`` integrates the virtual chair
+alone, finely, with the very same hand-rim torque series replayed — the ground truth that
+the fidelity figures compare the rendered wheel speeds against (DESIGN §4).
+"""
+
+from __future__ import annotations
+
+import math
+import time
+from array import array
+from collections.abc import Callable
+from dataclasses import dataclass, field
+from typing import Protocol
+
+import numpy as np
+from numpy.typing import NDArray
+
+from drivers.base import HandTorqueInput, RigDriver
+from engine.chair import ChairState, TerrainSampler, VirtualChair
+from engine.haptics import HapticRenderer
+from engine.params import ChairParams
+
+Array = NDArray[np.float64]
+
+COLUMNS: tuple[tuple[str, str], ...] = (
+    ("t_s", "time"),
+    ("x_m", "virtual chair x (east)"),
+    ("y_m", "virtual chair y (north)"),
+    ("heading_rad", "virtual chair heading, CCW from east"),
+    ("pitch_rad", "slope under the chair along the heading, nose up positive"),
+    ("roll_rad", "cross-slope under the chair, left side up positive"),
+    ("wheel_left_mps", "rendered left rim speed (the rig's wheel, what the user feels)"),
+    ("wheel_right_mps", "rendered right rim speed"),
+    ("target_left_mps", "virtual left wheel speed the roller tracks"),
+    ("target_right_mps", "virtual right wheel speed the roller tracks"),
+    ("hand_left_nm", "left hand-rim torque applied by the rider"),
+    ("hand_right_nm", "right hand-rim torque applied by the rider"),
+    ("motor_left_nm", "left motor torque command"),
+    ("motor_right_nm", "right motor torque command"),
+    ("est_force_left_n", "estimated left hand-rim force (observer)"),
+    ("est_force_right_n", "estimated right hand-rim force (observer)"),
+)
+
+
+class Rider(Protocol):
+    def torque_nm(
+        self,
+        t_s: float,
+        x_m: float,
+        y_m: float,
+        heading_rad: float,
+        speed_left_mps: float,
+        speed_right_mps: float,
+        pitch_sin: float,
+    ) -> tuple[float, float]: ...
+
+
+class SimulatedRig(RigDriver, HandTorqueInput, Protocol):
+    """A rig whose wheels a simulated human can push, and whose true speeds can be read."""
+
+    @property
+    def wheel_speed_mps(self) -> tuple[float, float]: ...
+
+
+@dataclass
+class Recording:
+    """Per-tick time series of a rendered run, column name → array."""
+
+    columns: dict[str, Array] = field(default_factory=dict)
+    ticks: int = 0
+    wall_s: float = 0.0
+
+    def __getitem__(self, name: str) -> Array:
+        return self.columns[name]
+
+
+def run_rendered(
+    renderer: HapticRenderer,
+    driver: SimulatedRig,
+    rider: Rider,
+    start: ChairState,
+    duration_s: float,
+    progress: Callable[[float], None] | None = None,
+) -> Recording:
+    """Run the rendered loop for ``duration_s`` of simulated time at the renderer's rate."""
+    dt = renderer.dt_s
+    n = int(round(duration_s / dt))
+    cols = {name: array("d") for name, _ in COLUMNS}
+    (c_t, c_x, c_y, c_h, c_p, c_r, c_wl, c_wr, c_tl, c_tr, c_hl, c_hr, c_ml, c_mr, c_fl, c_fr) = (
+        cols[name] for name, _ in COLUMNS
+    )
+    chair = renderer.chair
+    sensors = driver.read(0.0)
+    renderer.reset(start, sensors)
+    read = driver.read
+    write = driver.write
+    update = renderer.update
+    push = driver.apply_hand_torque_nm
+    torque = rider.torque_nm
+    obs_l = renderer.obs_left
+    obs_r = renderer.obs_right
+    asin = math.asin
+    every = max(1, n // 100)
+    wall0 = time.perf_counter()
+    for k in range(n):
+        t = k * dt
+        sensors = read(t)
+        command = update(sensors)
+        write(command)
+        speed_l, speed_r = driver.wheel_speed_mps
+        tau_l, tau_r = torque(
+            t, chair.x_m, chair.y_m, chair.heading_rad, speed_l, speed_r, chair.sin_pitch
+        )
+        push(tau_l, tau_r)
+        c_t.append(t)
+        c_x.append(chair.x_m)
+        c_y.append(chair.y_m)
+        c_h.append(chair.heading_rad)
+        c_p.append(asin(chair.sin_pitch))
+        c_r.append(asin(chair.sin_roll))
+        c_wl.append(speed_l)
+        c_wr.append(speed_r)
+        c_tl.append(renderer.target_left_mps)
+        c_tr.append(renderer.target_right_mps)
+        c_hl.append(tau_l)
+        c_hr.append(tau_r)
+        c_ml.append(command.motor_left_torque_nm)
+        c_mr.append(command.motor_right_torque_nm)
+        c_fl.append(obs_l.hand_force_n)
+        c_fr.append(obs_r.hand_force_n)
+        if progress is not None and k % every == 0:
+            progress(k / n)
+    wall = time.perf_counter() - wall0
+    driver.safe_stop()
+    rec = Recording({name: np.frombuffer(arr, dtype=np.float64) for name, arr in cols.items()})
+    rec.ticks = n
+    rec.wall_s = wall
+    return rec
+
+
+@dataclass(frozen=True)
+class Reference:
+    """Ground truth: the virtual chair alone under the recorded hand-rim torques."""
+
+    t_s: Array
+    x_m: Array
+    y_m: Array
+    wheel_left_mps: Array
+    wheel_right_mps: Array
+    wall_s: float
+
+
+def run_reference(
+    chair_params: ChairParams,
+    terrain: TerrainSampler,
+    start: ChairState,
+    t_s: Array,
+    hand_left_nm: Array,
+    hand_right_nm: Array,
+    substeps: int = 10,
+) -> Reference:
+    """Integrate the chair alone at ``substeps`` × the loop rate with the torques held
+    over each period (as the rig held them), sampling at the loop's ticks."""
+    chair = VirtualChair(chair_params, terrain)
+    chair.reset(start)
+    n = len(t_s)
+    dt = float(t_s[1] - t_s[0]) if n > 1 else 1e-3
+    h = dt / substeps
+    inv_r = 1.0 / chair_params.wheel_radius_m
+    xs = np.empty(n)
+    ys = np.empty(n)
+    wl = np.empty(n)
+    wr = np.empty(n)
+    tl = hand_left_nm.tolist()
+    tr = hand_right_nm.tolist()
+    half_b = 0.5 * chair_params.track_width_m
+    step = chair.step
+    wall0 = time.perf_counter()
+    for k in range(n):
+        # Same sampling as the rendered record: wheel speeds at t_k, pose after the step.
+        half = half_b * chair.yaw_rate_radps
+        wl[k] = chair.speed_mps - half
+        wr[k] = chair.speed_mps + half
+        f_l = tl[k] * inv_r
+        f_r = tr[k] * inv_r
+        for _ in range(substeps):
+            step(h, f_l, f_r)
+        xs[k] = chair.x_m
+        ys[k] = chair.y_m
+    return Reference(t_s, xs, ys, wl, wr, time.perf_counter() - wall0)
+
+
+@dataclass(frozen=True)
+class Fidelity:
+    rms_speed_error_pct: float
+    rms_speed_error_left_pct: float
+    rms_speed_error_right_pct: float
+    end_position_error_m: float
+    max_position_error_m: float
+
+    def to_dict(self) -> dict[str, float]:
+        return {
+            "rms_speed_error_pct": self.rms_speed_error_pct,
+            "rms_speed_error_left_pct": self.rms_speed_error_left_pct,
+            "rms_speed_error_right_pct": self.rms_speed_error_right_pct,
+            "end_position_error_m": self.end_position_error_m,
+            "max_position_error_m": self.max_position_error_m,
+        }
+
+
+def _rms_pct(rendered: Array, truth: Array) -> float:
+    mean_abs = float(np.mean(np.abs(truth)))
+    if mean_abs < 1e-6:
+        return 0.0 if float(np.max(np.abs(rendered - truth))) < 1e-6 else math.inf
+    return 100.0 * float(np.sqrt(np.mean((rendered - truth) ** 2))) / mean_abs
+
+
+def fidelity(rec: Recording, ref: Reference) -> Fidelity:
+    """RMS wheel-speed error over mean |truth| per wheel (worst reported) and position error."""
+    left = _rms_pct(rec["wheel_left_mps"], ref.wheel_left_mps)
+    right = _rms_pct(rec["wheel_right_mps"], ref.wheel_right_mps)
+    dist = np.hypot(rec["x_m"] - ref.x_m, rec["y_m"] - ref.y_m)
+    return Fidelity(
+        max(left, right), left, right, float(dist[-1]) if len(dist) else 0.0, float(dist.max())
+    )

@@ -1,0 +1,75 @@
+"""Per-side estimation of rim speed and the user's hand-rim force, with no force sensor.
+
+The admittance renderer needs the force the user puts on each rim. It is inferred from the
+encoder position and the motor force the engine commanded: a current estimator on the state
+(p, v, F_hand) of the rim model m v̇ = F_hand + F_motor − F_friction, whose gains come from
+:func:`engine.control_design.design_force_observer`. ``m`` and the friction are each
+side's *calibrated* values (:mod:`engine.calibration`), never the sim plant's truth.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+from engine.control_design import ObserverGains
+
+# Smoothing of sgn(v) in the rig friction model; matches the calibration's regression.
+FRICTION_SMOOTHING_MPS = 0.005
+
+
+@dataclass(frozen=True)
+class RimModel:
+    """One side's rim-equivalent inertia and friction, as identified by calibration."""
+
+    mass_kg: float
+    coulomb_n: float
+    viscous_nspm: float
+
+    def friction_n(self, speed_mps: float) -> float:
+        return self.coulomb_n * math.tanh(
+            speed_mps / FRICTION_SMOOTHING_MPS
+        ) + self.viscous_nspm * speed_mps
+
+
+class RimForceObserver:
+    """Current estimator of (p, v, F_hand) for one side; real-time safe."""
+
+    def __init__(self, model: RimModel, gains: ObserverGains, dt_s: float) -> None:
+        self.model = model
+        self._dt = dt_s
+        self._inv_m = 1.0 / model.mass_kg
+        self._l_pos = gains.l_pos
+        self._l_vel = gains.l_vel
+        self._l_force = gains.l_force
+        self._coulomb = model.coulomb_n
+        self._viscous = model.viscous_nspm
+        self.position_m = 0.0
+        self.speed_mps = 0.0
+        self.hand_force_n = 0.0
+
+    def reset(self, position_m: float, speed_mps: float = 0.0) -> None:
+        self.position_m = position_m
+        self.speed_mps = speed_mps
+        self.hand_force_n = 0.0
+
+    def update(self, measured_position_m: float, motor_force_n: float) -> None:
+        """Predict over the last period with the motor force that acted, then correct.
+
+        ``motor_force_n`` is the mean rim force of the motor over the last period [N].
+        """
+        dt = self._dt
+        v = self.speed_mps
+        friction = self._coulomb * math.tanh(v / FRICTION_SMOOTHING_MPS) + self._viscous * v
+        acc = (self.hand_force_n + motor_force_n - friction) * self._inv_m
+        p_pred = self.position_m + dt * v + 0.5 * dt * dt * acc
+        v_pred = v + dt * acc
+        innovation = measured_position_m - p_pred
+        self.position_m = p_pred + self._l_pos * innovation
+        self.speed_mps = v_pred + self._l_vel * innovation
+        self.hand_force_n += self._l_force * innovation
+
+    @property
+    def accel_mps2(self) -> float:
+        """Estimated rim acceleration without the motor: F_hand/m − friction (for paper mode)."""
+        return (self.hand_force_n - self.model.friction_n(self.speed_mps)) * self._inv_m
