@@ -1,0 +1,50 @@
+"""Rig backends behind one interface, opened by name.
+
+``open_driver("sim")`` builds the simulated rig; other backends register a factory with
+:func:`register_driver`. Backends are imported only when opened, so using one never pulls in
+another's dependencies.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Callable
+from typing import Any
+
+from drivers.base import RigDriver
+
+DriverFactory = Callable[..., RigDriver]
+
+_FACTORIES: dict[str, DriverFactory] = {}
+
+
+def register_driver(name: str, factory: DriverFactory) -> None:
+    """Make ``open_driver(name, **kwargs)`` call ``factory(**kwargs)``."""
+    _FACTORIES[name] = factory
+
+
+def driver_names() -> list[str]:
+    """Names :func:`open_driver` accepts."""
+    return sorted(_FACTORIES)
+
+
+def open_driver(name: str, **kwargs: Any) -> RigDriver:
+    """Open the rig backend ``name``; unknown names raise ``ValueError`` listing the known."""
+    factory = _FACTORIES.get(name)
+    if factory is None:
+        raise ValueError(f"unknown driver {name!r}; known: {', '.join(driver_names())}")
+    return factory(**kwargs)
+
+
+def _open_sim(**kwargs: Any) -> RigDriver:
+    """``open_driver("sim", config=SimRigConfig(...))`` or ``open_driver("sim", seed=3, ...)``."""
+    from drivers.sim import SimRigConfig, SimRigDriver
+
+    config = kwargs.pop("config", None)
+    if config is None:
+        config = SimRigConfig(**kwargs)
+    elif kwargs:
+        raise ValueError("open_driver('sim'): pass either config= or config fields, not both")
+    return SimRigDriver(config)
+
+
+register_driver("sim", _open_sim)

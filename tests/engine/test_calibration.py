@@ -1,0 +1,174 @@
+"""Calibration on the perturbed simulated rig: the identified values against the plant's truth.
+
+The sim rig's true mass is the nominal 5.130 kg scaled by 0.85–1.15 per side, its friction
+the nominal 2 N and 0.6 N·s/m scaled by 0.5–2, so nothing is identified by luck.
+"""
+
+from __future__ import annotations
+
+import math
+
+import pytest
+
+from drivers.base import RigCommand, RigSensors
+from drivers.sim import SimRigConfig, SimRigDriver
+from engine.calibration import (
+    CalibrationError,
+    CalibrationResult,
+    SideCalibration,
+    check_plausible,
+    run_calibration,
+)
+from engine.params import RigParams
+
+RIG = RigParams()
+WHEEL_RADIUS_M = 0.305
+
+
+class RecordingDriver:
+    """A sim driver that logs the calls the calibration makes."""
+
+    name = "recording"
+
+    def __init__(self, inner: SimRigDriver) -> None:
+        self.inner = inner
+        self.calls: list[str] = []
+        self.last_command = RigCommand(math.nan, math.nan)
+
+    def read(self, t_s: float) -> RigSensors:
+        self.calls.append("read")
+        return self.inner.read(t_s)
+
+    def write(self, command: RigCommand) -> None:
+        self.calls.append("write")
+        self.last_command = command
+        self.inner.write(command)
+
+    def safe_stop(self) -> None:
+        self.calls.append("safe_stop")
+        self.inner.safe_stop()
+
+    def close(self) -> None:
+        self.inner.close()
+
+
+@pytest.mark.parametrize("seed", range(8))
+def test_identifies_the_perturbed_rig(seed: int) -> None:
+    driver = SimRigDriver(SimRigConfig(seed=seed))
+    result = run_calibration(driver, RIG, WHEEL_RADIUS_M)
+    for cal, truth in ((result.left, driver.truth.left), (result.right, driver.truth.right)):
+        assert cal.mass_kg == pytest.approx(truth.mass_kg, rel=0.02)
+        assert abs(cal.coulomb_n - truth.coulomb_n) <= max(0.1 * truth.coulomb_n, 0.2)
+        assert abs(cal.viscous_nspm - truth.viscous_nspm) <= max(0.1 * truth.viscous_nspm, 0.2)
+        assert 0.0 < cal.mass_std_kg < 0.01 * cal.mass_kg
+        assert cal.coulomb_std_n > 0.0 and cal.viscous_std_nspm > 0.0
+        assert 0.0 < cal.rms_residual_n < 1.0
+    assert 2.0 < result.duration_s < 8.0  # "a few seconds in all"
+    assert driver.motor_torque_nm == (0.0, 0.0)
+
+
+def test_reaches_the_sweep_speed_and_reverses() -> None:
+    driver = SimRigDriver(SimRigConfig(seed=1))
+    speeds: list[float] = []
+    original_read = driver.read
+
+    def read(t_s: float) -> RigSensors:
+        speeds.append(driver.wheel_speed_mps[0])
+        return original_read(t_s)
+
+    driver.read = read  # type: ignore[method-assign]
+    run_calibration(driver, RIG, WHEEL_RADIUS_M)
+    assert 2.5 <= max(speeds) < 2.6
+    assert -0.9 < min(speeds) <= -0.8
+    assert abs(speeds[-1]) < 0.05
+
+
+def test_reads_then_writes_and_ends_with_safe_stop() -> None:
+    rec = RecordingDriver(SimRigDriver(SimRigConfig(seed=2)))
+    run_calibration(rec, RIG, WHEEL_RADIUS_M)
+    assert rec.calls[:4] == ["read", "write", "read", "write"]
+    assert rec.calls[-1] == "safe_stop"
+    assert "write write" not in " ".join(rec.calls)
+    assert rec.last_command == RigCommand(0.0, 0.0)
+
+
+def test_blocked_wheel_is_refused_and_motors_end_at_zero() -> None:
+    rec = RecordingDriver(SimRigDriver(SimRigConfig(seed=3, bearing_friction_n=400.0)))
+    with pytest.raises(CalibrationError, match=r"did not reach 2\.5 m/s"):
+        run_calibration(rec, RIG, WHEEL_RADIUS_M)
+    assert rec.calls[-1] == "safe_stop"
+    assert rec.inner.motor_torque_nm == (0.0, 0.0)
+    # Bounded: at most one phase timeout (6 s) of ticks before giving up.
+    assert rec.calls.count("read") <= 6_100
+
+
+def test_noisy_drive_gives_an_implausible_result_that_is_refused() -> None:
+    # 30 % of the torque limit as ripple (109 N σ at the rim) swamps the friction.
+    driver = SimRigDriver(SimRigConfig(seed=0, torque_ripple_frac=0.3))
+    with pytest.raises(CalibrationError, match=r"negative friction|uncertainty|outside"):
+        run_calibration(driver, RIG, WHEEL_RADIUS_M)
+    assert driver.motor_torque_nm == (0.0, 0.0)
+
+
+def test_a_massless_wheel_overspeeds_and_is_refused() -> None:
+    cfg = SimRigConfig(wheel_inertia_kgm2=1e-6, roller_inertia_kgm2=0.0, motor_inertia_kgm2=0.0)
+    with pytest.raises(CalibrationError, match="overspeed"):
+        run_calibration(SimRigDriver(cfg), RIG, WHEEL_RADIUS_M)
+
+
+def test_estop_and_fault_abort() -> None:
+    driver = SimRigDriver(SimRigConfig(seed=0))
+    driver.estop_pressed = True
+    with pytest.raises(CalibrationError, match="e-stop"):
+        run_calibration(driver, RIG, WHEEL_RADIUS_M)
+    driver = SimRigDriver(SimRigConfig(seed=0))
+    driver.fault = "link_lost"
+    with pytest.raises(CalibrationError, match="link_lost"):
+        run_calibration(driver, RIG, WHEEL_RADIUS_M)
+
+
+def test_paced_by_a_clock() -> None:
+    # A fake clock that moves 1 ms per call: paced, but as fast as the headless run.
+    ticks = iter(range(10**7))
+
+    def clock() -> float:
+        return 100.0 + next(ticks) * 0.001
+
+    driver = SimRigDriver(SimRigConfig(seed=4))
+    result = run_calibration(driver, RIG, WHEEL_RADIUS_M, clock=clock)
+    assert result.left.mass_kg == pytest.approx(driver.truth.left.mass_kg, rel=0.02)
+
+
+GOOD = SideCalibration(5.0, 0.01, 2.0, 0.03, 0.6, 0.02, 0.08)
+
+
+@pytest.mark.parametrize(
+    ("changes", "reason"),
+    [
+        ({"mass_kg": 0.2}, "mass 0.2 kg is outside 0.3-50 kg"),
+        ({"mass_kg": 60.0}, "outside"),
+        ({"coulomb_n": -0.1}, "negative friction"),
+        ({"viscous_nspm": -0.1}, "negative friction"),
+        ({"mass_std_kg": 0.3}, "mass uncertainty 6.0 % exceeds 5 %"),
+        ({"mass_kg": math.nan}, "not finite"),
+    ],
+)
+def test_implausible_values_are_refused(changes: dict[str, float], reason: str) -> None:
+    check_plausible("left", GOOD)
+    bad = SideCalibration(**{**GOOD.__dict__, **changes})
+    with pytest.raises(CalibrationError, match=reason):
+        check_plausible("left", bad)
+
+
+def test_result_to_dict() -> None:
+    result = CalibrationResult(GOOD, GOOD, 4.2)
+    d = result.to_dict()
+    assert d["duration_s"] == 4.2
+    assert d["left"]["mass_kg"] == 5.0 and d["right"]["viscous_std_nspm"] == 0.02
+
+
+def test_bad_arguments() -> None:
+    with pytest.raises(ValueError, match="rate_hz"):
+        run_calibration(SimRigDriver(), RIG, WHEEL_RADIUS_M, rate_hz=0.0)
+    with pytest.raises(ValueError, match="wheel_radius_m"):
+        run_calibration(SimRigDriver(), RIG, -1.0)
