@@ -133,69 +133,77 @@ class VirtualChair:
         self.yaw_accel_radps2 = 0.0
 
     def state(self) -> ChairState:
-        return ChairState(
-            self.x_m, self.y_m, self.heading_rad, self.speed_mps, self.yaw_rate_radps
-        )
+        return ChairState(self.x_m, self.y_m, self.heading_rad, self.speed_mps, self.yaw_rate_radps)
 
     def kinetic_energy_j(self) -> float:
         """½ m v² + ½ (J + m d²) ω² (the COM moves at (v, dω) in the chair frame)."""
         return 0.5 * self._m * self.speed_mps**2 + 0.5 * self._inertia * self.yaw_rate_radps**2
 
     def step(self, dt_s: float, force_left_n: float, force_right_n: float) -> None:
-        """Advance by ``dt_s`` with the two ground forces held constant over the step."""
+        """Advance by ``dt_s`` with the two ground forces held constant over the step.
+
+        Hot path (once per tick live, ten times per tick in the reference): locals only.
+        """
         m = self._m
         inertia = self._inertia
         v = self.speed_mps
         w = self.yaw_rate_radps
-        cos_psi = math.cos(self.heading_rad)
-        sin_psi = math.sin(self.heading_rad)
-        gx, gy, crr, turn_factor = self.terrain.sample(self.x_m, self.y_m)
+        psi = self.heading_rad
+        x = self.x_m
+        y = self.y_m
+        cos_psi = math.cos(psi)
+        sin_psi = math.sin(psi)
+        gx, gy, crr, turn_factor = self.terrain.sample(x, y)
         s = gx * cos_psi + gy * sin_psi
         f = math.sqrt(1.0 + s * s)
         sin_pitch = s / f
-        cos_pitch = 1.0 / f
         sin_roll = (gy * cos_psi - gx * sin_psi) / (math.sqrt(1.0 + gx * gx + gy * gy) * f)
 
         # (1) driving forces: hands and gravity.
         v1 = v + dt_s * ((force_left_n + force_right_n) / m - G_MPS2 * sin_pitch)
-        w1 = w + dt_s * (
-            self._half_b * (force_right_n - force_left_n) - m * G_MPS2 * self._d * sin_roll
-        ) / inertia
+        w1 = (
+            w
+            + dt_s
+            * (self._half_b * (force_right_n - force_left_n) - m * G_MPS2 * self._d * sin_roll)
+            / inertia
+        )
 
         # (2) resistance as F(v) = k(v)·v with k ≥ 0: an explicit step while dt·k/m ≤ 1
         # (exact steady states), implicit beyond (a stiff scrub moment): |v| only shrinks.
-        roll_n = crr * m * G_MPS2 * cos_pitch
-        r_v = dt_s / m * (
-            roll_n / ROLL_SMOOTHING_MPS
-            if v1 == 0.0
-            else roll_n * math.tanh(v1 / ROLL_SMOOTHING_MPS) / v1
-        )
+        roll_n = crr * m * G_MPS2 / f  # c_rr m g cos θ
+        if v1 == 0.0:
+            r_v = dt_s / m * roll_n / ROLL_SMOOTHING_MPS
+        else:
+            r_v = dt_s / m * roll_n * math.tanh(v1 / ROLL_SMOOTHING_MPS) / v1
         v2 = v1 * (1.0 - r_v) if r_v <= 1.0 else v1 / (1.0 + r_v)
         turn_nm = self._m_turn * turn_factor
-        r_w = dt_s / inertia * (
-            turn_nm / TURN_SMOOTHING_RADPS
-            if w1 == 0.0
-            else turn_nm * math.tanh(w1 / TURN_SMOOTHING_RADPS) / w1
-        )
+        if w1 == 0.0:
+            r_w = dt_s / inertia * turn_nm / TURN_SMOOTHING_RADPS
+        else:
+            r_w = dt_s / inertia * turn_nm * math.tanh(w1 / TURN_SMOOTHING_RADPS) / w1
         w2 = w1 * (1.0 - r_w) if r_w <= 1.0 else w1 / (1.0 + r_w)
 
         # (3) gyroscopic coupling, exact rotation of (√m v, √I ω) by angle g·ω·dt.
-        if self._gyro != 0.0 and w2 != 0.0:
-            angle = self._gyro * w2 * dt_s
+        gyro = self._gyro
+        if gyro != 0.0 and w2 != 0.0:
+            angle = gyro * w2 * dt_s
             c = math.cos(angle)
             sn = math.sin(angle)
             ratio = self._sqrt_ratio  # √(I/m)
             v3 = c * v2 + sn * ratio * w2
             w3 = c * w2 - sn * v2 / ratio
         else:
-            v3, w3 = v2, w2
+            v3 = v2
+            w3 = w2
 
-        # Pose with the mid-step velocity (second order in the kinematics).
-        v_mid = 0.5 * (v + v3)
-        psi_mid = self.heading_rad + 0.5 * dt_s * 0.5 * (w + w3)
-        self.x_m += dt_s * v_mid * math.cos(psi_mid)
-        self.y_m += dt_s * v_mid * math.sin(psi_mid)
-        self.heading_rad += dt_s * 0.5 * (w + w3)
+        # Pose with the mid-step velocity and heading (second order in the kinematics);
+        # cos/sin of the mid heading to first order in its small increment δ.
+        d_psi = dt_s * 0.5 * (w + w3)
+        half = 0.5 * d_psi
+        step_m = dt_s * 0.5 * (v + v3)
+        self.x_m = x + step_m * (cos_psi - half * sin_psi)
+        self.y_m = y + step_m * (sin_psi + half * cos_psi)
+        self.heading_rad = psi + d_psi
         self.accel_mps2 = (v3 - v) / dt_s
         self.yaw_accel_radps2 = (w3 - w) / dt_s
         self.speed_mps = v3
@@ -227,11 +235,11 @@ def continuous_derivatives(
     m = chair.mass_kg
     d = chair.com_offset_m
     inertia = chair.turning_inertia_kgm2
-    f_rr = rolling_resistance * m * G_MPS2 * att.cos_pitch * math.tanh(
-        speed_mps / ROLL_SMOOTHING_MPS
+    f_rr = (
+        rolling_resistance * m * G_MPS2 * att.cos_pitch * math.tanh(speed_mps / ROLL_SMOOTHING_MPS)
     )
-    m_turn = chair.turn_resistance_nm * turn_factor * math.tanh(
-        yaw_rate_radps / TURN_SMOOTHING_RADPS
+    m_turn = (
+        chair.turn_resistance_nm * turn_factor * math.tanh(yaw_rate_radps / TURN_SMOOTHING_RADPS)
     )
     v_dot = (
         force_left_n + force_right_n - m * G_MPS2 * att.sin_pitch - f_rr

@@ -89,7 +89,7 @@ def run_rendered(
 ) -> Recording:
     """Run the rendered loop for ``duration_s`` of simulated time at the renderer's rate."""
     dt = renderer.dt_s
-    n = int(round(duration_s / dt))
+    n = round(duration_s / dt)
     cols = {name: array("d") for name, _ in COLUMNS}
     (c_t, c_x, c_y, c_h, c_p, c_r, c_wl, c_wr, c_tl, c_tr, c_hl, c_hr, c_ml, c_mr, c_fl, c_fr) = (
         cols[name] for name, _ in COLUMNS

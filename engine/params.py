@@ -139,7 +139,7 @@ class ControlParams:
         25.0, "Hz", 1.0, 200.0, "closed-loop bandwidth of the roller speed controller"
     )
     observer_bandwidth_hz: float = _p(
-        60.0, "Hz", 1.0, 400.0, "bandwidth of the rim-force observer (admittance mode)"
+        120.0, "Hz", 1.0, 400.0, "bandwidth of the rim-force observer (admittance mode)"
     )
     paper_push_threshold_mps2: float = _p(
         0.05, "m/s²", 0.0, 5.0, "paper mode: roller acceleration above which the user pushes"
@@ -188,7 +188,9 @@ def with_overrides(params: SimParams, overrides: dict[str, str]) -> SimParams:
     for name, raw in overrides.items():
         group, _, key = name.partition(".")
         if group not in groups or not key:
-            raise ParamError(f"unknown parameter {name!r}: names start with chair., rig. or control.")
+            raise ParamError(
+                f"unknown parameter {name!r}: names start with chair., rig. or control."
+            )
         obj = groups[group]
         names = {f.name for f in dataclasses.fields(obj)}
         if key not in names:

@@ -25,7 +25,7 @@ CHAIR = ChairParams()
 
 
 def run(chair: VirtualChair, seconds: float, f_l: float = 0.0, f_r: float = 0.0) -> None:
-    for _ in range(int(round(seconds / DT))):
+    for _ in range(round(seconds / DT)):
         chair.step(DT, f_l, f_r)
 
 
@@ -117,8 +117,8 @@ def test_cross_slope_turns_the_front_downhill() -> None:
     chair = VirtualChair(chair_p, Plane(0.0, grade))
     chair.step(DT, 0.0, 0.0)
     sin_phi = grade / math.sqrt(1 + grade**2)
-    expected = -chair_p.mass_kg * G_MPS2 * chair_p.com_offset_m * sin_phi / (
-        chair_p.turning_inertia_kgm2
+    expected = (
+        -chair_p.mass_kg * G_MPS2 * chair_p.com_offset_m * sin_phi / (chair_p.turning_inertia_kgm2)
     )
     assert chair.yaw_accel_radps2 == pytest.approx(expected, rel=1e-3)
     assert expected < 0.0

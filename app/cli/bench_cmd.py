@@ -1,0 +1,158 @@
+"""``wheelsim bench …``: measured figures, printed as percentiles and ratios.
+
+- ``bench fidelity``: every built-in scenario × both rendering modes × both controllers,
+  one row each, with the RMS wheel-speed error, end-position error and real-time factor.
+- ``bench sim``: the headless loop's speed — a simulated session of ``--minutes`` repeated
+  ``--repeat`` times, real-time factor quoted as median and range (the machine is shared).
+"""
+
+from __future__ import annotations
+
+import argparse
+import statistics
+from typing import Any
+
+from app.cli.errors import UsageError
+from app.cli.output import print_json, print_table, progress_bar
+from app.cli.simulate_cmd import check_duration
+from app.simulation import simulate
+from engine.params import SimParams, with_overrides
+from engine.rider_profile import load_rider
+from engine.scenario import builtin_scenario_names, load_scenario
+
+MODES = ("admittance", "paper")
+CONTROLLERS = ("lqr", "pid")
+
+
+def add_parser(sub: Any) -> None:
+    p = sub.add_parser("bench", help="benchmarks (fidelity, sim)")
+    bsub = p.add_subparsers(dest="bench", required=True)
+    f = bsub.add_parser("fidelity", help="rendering fidelity per scenario, mode and controller")
+    f.add_argument("--duration", type=float, default=30.0, metavar="S", help="per run (30 s)")
+    f.add_argument("--seed", type=int, default=0)
+    f.add_argument("--rate", type=float, default=1000.0, metavar="HZ")
+    f.add_argument("--scenario", action="append", help="only these (repeatable)")
+    f.add_argument("--mode", action="append", choices=MODES, help="only these modes")
+    f.add_argument("--controller", action="append", choices=CONTROLLERS)
+    f.add_argument("--json", action="store_true")
+    f.set_defaults(func=run_fidelity)
+    s = bsub.add_parser("sim", help="headless speed: real-time factor of the rendered loop")
+    s.add_argument("--minutes", type=float, default=10.0)
+    s.add_argument("--repeat", type=int, default=3)
+    s.add_argument("--scenario", default="mixed_course")
+    s.add_argument("--rate", type=float, default=1000.0, metavar="HZ")
+    s.add_argument("--json", action="store_true")
+    s.set_defaults(func=run_sim)
+
+
+def run_fidelity(args: argparse.Namespace) -> int:
+    check_duration(args.duration)
+    scenarios = args.scenario or builtin_scenario_names()
+    modes = args.mode or list(MODES)
+    controllers = args.controller or list(CONTROLLERS)
+    combos = [(s, m, c) for s in scenarios for m in modes for c in controllers]
+    rows: list[dict[str, Any]] = []
+    with progress_bar("bench fidelity", enabled=not args.json) as progress:
+        for i, (name, mode, ctrl) in enumerate(combos):
+            scenario = load_scenario(name)
+            rider = load_rider(scenario.default_rider)
+            params = with_overrides(
+                SimParams(),
+                {
+                    "control.mode": mode,
+                    "control.controller": ctrl,
+                    "control.rate_hz": repr(args.rate),
+                },
+            )
+            res = simulate(params, scenario, rider, args.duration, seed=args.seed)
+            rows.append(
+                {
+                    "scenario": name,
+                    "mode": mode,
+                    "controller": ctrl,
+                    "rider": rider.name,
+                    "rms_speed_error_pct": res.fidelity.rms_speed_error_pct,
+                    "end_position_error_m": res.fidelity.end_position_error_m,
+                    "realtime_factor": res.realtime_factor,
+                    "distance_m": res.distance_m,
+                    "duration_s": args.duration,
+                }
+            )
+            if progress is not None:
+                progress((i + 1) / len(combos))
+    if args.json:
+        print_json(rows)
+        return 0
+    print_table(
+        f"Rendering fidelity, {args.duration:g} s per run at {args.rate:g} Hz, seed {args.seed}",
+        [
+            "scenario",
+            "mode",
+            "controller",
+            "rms_speed_error_pct",
+            "end_position_error_m",
+            "realtime_factor",
+            "distance_m",
+        ],
+        [
+            (
+                r["scenario"],
+                r["mode"],
+                r["controller"],
+                r["rms_speed_error_pct"],
+                r["end_position_error_m"],
+                r["realtime_factor"],
+                r["distance_m"],
+            )
+            for r in rows
+        ],
+    )
+    return 0
+
+
+def run_sim(args: argparse.Namespace) -> int:
+    if not 0.0 < args.minutes <= 240.0:
+        raise UsageError(f"--minutes = {args.minutes:g} is out of range: allowed 0 to 240")
+    if not 1 <= args.repeat <= 50:
+        raise UsageError(f"--repeat = {args.repeat} is out of range: allowed 1 to 50")
+    scenario = load_scenario(args.scenario)
+    rider = load_rider(scenario.default_rider)
+    params = with_overrides(SimParams(), {"control.rate_hz": repr(args.rate)})
+    factors: list[float] = []
+    walls: list[float] = []
+    us_per_tick: list[float] = []
+    for seed in range(args.repeat):
+        res = simulate(params, scenario, rider, args.minutes * 60.0, seed=seed)
+        factors.append(res.realtime_factor)
+        walls.append(res.recording.wall_s)
+        us_per_tick.append(1e6 * res.recording.wall_s / res.recording.ticks)
+    out = {
+        "scenario": args.scenario,
+        "rate_hz": args.rate,
+        "sim_s": args.minutes * 60.0,
+        "repeat": args.repeat,
+        "realtime_factor": {
+            "median": statistics.median(factors),
+            "min": min(factors),
+            "max": max(factors),
+        },
+        "wall_s": {"median": statistics.median(walls), "min": min(walls), "max": max(walls)},
+        "us_per_tick": {"median": statistics.median(us_per_tick), "min": min(us_per_tick)},
+        "target_realtime_factor": 100.0,
+        "ratio_to_target": statistics.median(factors) / 100.0,
+    }
+    if args.json:
+        print_json(out)
+        return 0
+    print_table(
+        f"Headless loop speed: {args.minutes:g} min of {args.scenario} at {args.rate:g} Hz, "
+        f"{args.repeat} runs",
+        ["figure", "median", "min", "max"],
+        [
+            ("real-time factor ×", out["realtime_factor"]["median"], min(factors), max(factors)),
+            ("loop wall time s", out["wall_s"]["median"], min(walls), max(walls)),
+            ("µs per tick", out["us_per_tick"]["median"], min(us_per_tick), max(us_per_tick)),
+            ("ratio to the 100× target", out["ratio_to_target"], "", ""),
+        ],
+    )
+    return 0

@@ -1,0 +1,51 @@
+#!/usr/bin/env bash
+# Shared set-up for scripts/start and scripts/test: a project venv in .venv with every
+# Python dependency pinned by constraints.txt. Works on a bare Debian machine with
+# Python 3.11: if the venv module is missing (Debian splits it out) and we are root, it
+# installs python3-venv with apt-get. Idempotent: a second run only checks.
+set -euo pipefail
+cd "$(dirname "$0")/.."
+
+PY="${PYTHON:-}"
+if [ -z "$PY" ]; then
+  for cand in python3.11 python3.12 python3.13 python3; do
+    if command -v "$cand" >/dev/null 2>&1; then PY="$cand"; break; fi
+  done
+fi
+if [ -z "$PY" ]; then
+  echo "setup: no python3 found; install Python 3.11 or newer" >&2
+  exit 1
+fi
+if ! "$PY" -c 'import sys; raise SystemExit(0 if sys.version_info >= (3, 11) else 1)'; then
+  echo "setup: $PY is $("$PY" -V 2>&1); WheelSim needs Python 3.11 or newer" >&2
+  exit 1
+fi
+
+apt_install() {
+  if [ "$(id -u)" -eq 0 ] && command -v apt-get >/dev/null 2>&1; then
+    echo "setup: installing Debian packages: $*" >&2
+    DEBIAN_FRONTEND=noninteractive apt-get update -qq
+    DEBIAN_FRONTEND=noninteractive apt-get install -y -qq "$@" >/dev/null
+  else
+    echo "setup: please install the Debian packages: $* (needs root)" >&2
+    exit 1
+  fi
+}
+
+if [ ! -x .venv/bin/python ]; then
+  if ! "$PY" -m venv .venv >/dev/null 2>&1; then
+    rm -rf .venv
+    ver=$("$PY" -c 'import sys; print(f"{sys.version_info.major}.{sys.version_info.minor}")')
+    apt_install "python${ver}-venv" || apt_install python3-venv
+    "$PY" -m venv .venv
+  fi
+fi
+
+stamp=.venv/.wheelsim-installed
+want=$(cat pyproject.toml constraints.txt 2>/dev/null | sha256sum | cut -d' ' -f1)
+if [ ! -f "$stamp" ] || [ "$(cat "$stamp")" != "$want" ]; then
+  echo "setup: installing WheelSim and its dependencies into .venv (pinned by constraints.txt)" >&2
+  .venv/bin/python -m pip install -q --disable-pip-version-check --upgrade pip
+  .venv/bin/python -m pip install -q --disable-pip-version-check -c constraints.txt -e '.[dev]'
+  echo "$want" > "$stamp"
+fi
