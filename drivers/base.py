@@ -9,11 +9,15 @@ on every tick of a 1 kHz loop, where a frozen dataclass costs several times as m
 
 from __future__ import annotations
 
-from typing import NamedTuple, Protocol, runtime_checkable
+from typing import Any, NamedTuple, Protocol, runtime_checkable
 
 
 class RigSensors(NamedTuple):
-    """One reading of the rig [counts are raw; the engine converts with its rig params]."""
+    """One reading of the rig [counts are raw; the engine converts with its rig params].
+
+    The platform fields are empty/zero on a rig without a platform. Build records with all
+    fields (``_new_record`` below skips the NamedTuple's slow ``__new__`` in hot paths).
+    """
 
     t_s: float
     """Time of the reading [s] on the loop's clock."""
@@ -23,18 +27,42 @@ class RigSensors(NamedTuple):
     """Torque the left motor reports it is producing [N·m] (drive current × k_t)."""
     motor_right_torque_nm: float
     estop_pressed: bool
+    """The hardware e-stop input (mushroom button or board interlock)."""
     fault: str
     """Empty when healthy, otherwise the driver's reason code (``link_lost`` …)."""
+    actuator_positions_m: tuple[float, ...]
+    """Platform actuator extensions from their zero [m], one per actuator."""
+    limit_flags: int
+    """Bit 2i: actuator i at its lower limit switch; bit 2i+1: at its upper one."""
+    zero_flags: int
+    """Bit i: actuator i's zero (homing) sensor is covered."""
+    seq: int
+    """The source's sample counter: a reading with an unchanged seq is stale."""
 
 
 class RigCommand(NamedTuple):
-    """Motor torque set-points [N·m], positive drives the wheel forward."""
+    """Motor torque set-points [N·m] (positive drives the wheel forward) and platform
+    actuator extension set-points [m] (empty: hold where they are)."""
 
     motor_left_torque_nm: float
     motor_right_torque_nm: float
+    actuator_setpoints_m: tuple[float, ...] = ()
 
 
-ZERO_COMMAND = RigCommand(0.0, 0.0)
+def _new_record(cls: type[Any], values: tuple[Any, ...]) -> Any:
+    """Build a NamedTuple without its Python-level ``__new__`` (0.13 µs instead of 0.7)."""
+    return tuple.__new__(cls, values)
+
+
+def motor_command(
+    left_nm: float, right_nm: float, actuators_m: tuple[float, ...] = ()
+) -> RigCommand:
+    """A :class:`RigCommand`, fast enough to build on every tick."""
+    cmd: RigCommand = tuple.__new__(RigCommand, (left_nm, right_nm, actuators_m))
+    return cmd
+
+
+ZERO_COMMAND = RigCommand(0.0, 0.0, ())
 
 
 @runtime_checkable

@@ -47,6 +47,7 @@ class SimRigDriver:
         self.estop_pressed = False
         """Hardware e-stop input; while pressed the drives produce no torque."""
         self.fault = ""
+        self._seq = 0
         self.rejected_commands = 0
         """Commands with a non-finite set-point (treated as zero on that side)."""
         self.closed = False
@@ -179,6 +180,7 @@ class SimRigDriver:
         noise, sigma, cpm = self._noise, self._enc_sigma, self._counts_per_m
         self._noise_i = i + 2
         state = self._state
+        self._seq += 1
         # tuple.__new__ skips the NamedTuple's Python-level __new__: 0.13 µs instead of 0.7.
         return _new_record(
             RigSensors,
@@ -190,12 +192,17 @@ class SimRigDriver:
                 self._out_r,
                 self.estop_pressed,
                 self.fault,
+                (),
+                0,
+                0,
+                self._seq,
             ),
         )
 
     def write(self, command: RigCommand) -> None:
         """Store the set-points, clamped to ±limit; a non-finite one counts as rejected → 0."""
-        left, right = command
+        left = command[0]
+        right = command[1]
         lim = self._limit_nm
         if not (-math.inf < left < math.inf and -math.inf < right < math.inf):
             self.rejected_commands += 1
