@@ -135,20 +135,23 @@ def run_calibration(
     wheel_radius_m: float,
     rate_hz: float = 1000.0,
     clock: Callable[[], float] | None = None,
+    abort: Callable[[], str] | None = None,
 ) -> CalibrationResult:
     """Run the sweep on ``driver`` and identify both sides; the motors end at zero torque.
 
     With ``clock`` None the sweep runs headless in simulated time (t = k/rate); otherwise it
     is paced by ``clock`` [s]. Each tick calls ``driver.read(t)`` then ``driver.write(cmd)``,
     as the control loop does. ``wheel_radius_m`` is checked only: the rim-equivalent model
-    needs no wheel geometry (it is identified, not computed).
+    needs no wheel geometry (it is identified, not computed). ``abort`` is polled every
+    tick (the live loop passes its e-stop/stop check); a non-empty reason stops the sweep
+    with the motors at zero and raises :class:`CalibrationError`.
     """
     if not (math.isfinite(rate_hz) and rate_hz > 0.0):
         raise ValueError(f"rate_hz must be positive, got {rate_hz!r}")
     if not (math.isfinite(wheel_radius_m) and wheel_radius_m > 0.0):
         raise ValueError(f"wheel_radius_m must be positive, got {wheel_radius_m!r}")
     try:
-        t, p_l, p_r, f_l, f_r = _sweep(driver, rig, rate_hz, clock)
+        t, p_l, p_r, f_l, f_r = _sweep(driver, rig, rate_hz, clock, abort)
     finally:
         driver.safe_stop()
     lag_s = rig.motor_lag_s
@@ -158,7 +161,11 @@ def run_calibration(
 
 
 def _sweep(
-    driver: RigDriver, rig: RigParams, rate_hz: float, clock: Callable[[], float] | None
+    driver: RigDriver,
+    rig: RigParams,
+    rate_hz: float,
+    clock: Callable[[], float] | None,
+    abort: Callable[[], str] | None = None,
 ) -> tuple[FloatArray, FloatArray, FloatArray, FloatArray, FloatArray]:
     """Drive the sweep; returns times, rim positions and commanded rim forces per tick."""
     step_m = rig.encoder_step_m
@@ -178,6 +185,10 @@ def _sweep(
             raise CalibrationError("e-stop pressed during calibration")
         if sensors.fault:
             raise CalibrationError(f"rig fault during calibration: {sensors.fault}")
+        if abort is not None:
+            reason = abort()
+            if reason:
+                raise CalibrationError(f"calibration aborted: {reason}")
         times.append(t_s)
         cmd = [0.0, 0.0]
         counts = (sensors.encoder_left_counts, sensors.encoder_right_counts)
