@@ -69,18 +69,24 @@ class PidGains:
 
 @dataclass(frozen=True)
 class ObserverGains:
-    """Current-estimator gains for the state (p [m], v [m/s], F_hand [N])."""
+    """Current-estimator gains for the state (p [m], v [m/s], F_hand [N], Ḟ_hand [N/s])."""
 
     l_pos: float
     l_vel: float
     l_force: float
     poles: tuple[complex, ...]
+    l_rate: float = 0.0
+
+    @property
+    def stable(self) -> bool:
+        return all(abs(p) < 1.0 for p in self.poles)
 
     def to_dict(self) -> dict[str, object]:
         return {
             "l_pos": self.l_pos,
             "l_vel_per_s": self.l_vel,
             "l_force_n_per_m": self.l_force,
+            "l_rate_n_per_s_m": self.l_rate,
             "pole_magnitudes": [abs(p) for p in self.poles],
         }
 
@@ -182,26 +188,59 @@ def design_speed_pid(
     )
 
 
-def design_force_observer(mass_kg: float, dt_s: float, bandwidth_hz: float) -> ObserverGains:
-    """Current estimator for (p, v, F_hand) from the encoder position, by pole placement.
+def _observer_model(mass_kg: float, dt_s: float) -> tuple[Array, Array]:
+    """Discrete (A, G) of the rim with the hand force as an integrated random walk.
 
-    The error dynamics e⁺ = (I − L C) A e get three poles at a Butterworth pattern of radius
-    ω = 2π·bandwidth mapped to z = exp(s·dt). Dual problem: place(Aᵀ, (C A)ᵀ).
+    State (p, v, F_hand, Ḟ_hand); over one period the hand force ramps, F(t) = F + Ḟ t, and
+    a white jerk w (held over the period) drives Ḟ: the exact ZOH discretisation.
     """
+    h = dt_s
+    m = mass_kg
     a = np.array(
         [
-            [1.0, dt_s, dt_s**2 / (2.0 * mass_kg)],
-            [0.0, 1.0, dt_s / mass_kg],
-            [0.0, 0.0, 1.0],
+            [1.0, h, h**2 / (2.0 * m), h**3 / (6.0 * m)],
+            [0.0, 1.0, h / m, h**2 / (2.0 * m)],
+            [0.0, 0.0, 1.0, h],
+            [0.0, 0.0, 0.0, 1.0],
         ]
     )
-    c = np.array([[1.0, 0.0, 0.0]])
+    g = np.array([[h**4 / (24.0 * m)], [h**3 / (6.0 * m)], [h**2 / 2.0], [h]])
+    return a, g
+
+
+def design_force_observer(
+    mass_kg: float,
+    dt_s: float,
+    bandwidth_hz: float,
+    position_noise_m: float = 1e-5,
+) -> ObserverGains:
+    """Stationary Kalman filter (python-control ``dlqe``) for (p, v, F_hand, Ḟ_hand).
+
+    The hand force is modelled as an integrated random walk (a ramp whose slope wanders),
+    so a smoothly rising push is tracked without the lag of a random-walk force model.
+    The measurement is the encoder position with noise σ = ``position_noise_m``
+    (quantisation and jitter). The jerk intensity q sets the bandwidth: for the
+    continuous chain d⁴p/dt⁴ = w/m the Kalman poles lie on a Butterworth pattern of
+    radius ω = (q / (m² r_c))^(1/8), r_c = σ² dt, so q = m² r_c ω⁸ with ω = 2π·bandwidth.
+    Returned are the *current-estimator* gains M = A⁻¹ L (correct after predicting) and
+    the poles of its error dynamics (I − M C) A.
+    """
+    a, g = _observer_model(mass_kg, dt_s)
+    c = np.array([[1.0, 0.0, 0.0, 0.0]])
     omega = 2.0 * math.pi * bandwidth_hz
-    s_poles = [omega * complex(-1.0, 0.0), omega * complex(-0.5, 0.866), omega * complex(-0.5, -0.866)]
-    z_poles = np.array([np.exp(p * dt_s) for p in s_poles])
-    kt = control.place(a.T, (c @ a).T, z_poles)
-    gains = np.asarray(kt, dtype=float).ravel()
-    closed = np.linalg.eigvals((np.eye(3) - np.outer(gains, c)) @ a)
+    r = position_noise_m**2
+    q_cont = mass_kg**2 * (r * dt_s) * omega**8
+    # Process covariance of the white jerk held over a period (variance q/dt), as a full,
+    # exactly symmetric matrix with G = I; both covariances scaled by 1/r (same gain).
+    qd = g @ g.T * (q_cont / dt_s / r)
+    qd = 0.5 * (qd + qd.T)
+    l_pred, _, _ = control.dlqe(a, np.eye(4), c, qd, np.array([[1.0]]))
+    gains = np.linalg.solve(a, np.asarray(l_pred, dtype=float)).ravel()
+    closed = np.linalg.eigvals((np.eye(4) - np.outer(gains, c)) @ a)
     return ObserverGains(
-        float(gains[0]), float(gains[1]), float(gains[2]), tuple(complex(p) for p in closed)
+        float(gains[0]),
+        float(gains[1]),
+        float(gains[2]),
+        tuple(complex(p) for p in closed),
+        float(gains[3]),
     )

@@ -31,6 +31,12 @@ from engine.observer import RimForceObserver, RimModel
 from engine.params import SimParams
 from engine.speed_control import LqrSpeedController, PidSpeedController, SpeedController
 
+_new_command = tuple.__new__  # skips the NamedTuple's Python-level __new__ in the loop
+# Defaults of any RigCommand fields after the two motor torques (e.g. platform set-points).
+_COMMAND_TAIL: tuple[object, ...] = tuple(
+    RigCommand._field_defaults[name] for name in RigCommand._fields[2:]
+)
+
 
 def paper_eq17_motor_torque_nm(
     chain_tension_n: float,
@@ -82,6 +88,7 @@ class HapticRenderer:
         self._force_per_torque = rig.rim_force_per_motor_torque_per_m
         self._limit_n = rig.rim_force_limit_n
         self._lag_avg = _lag_average_factor(rig.motor_lag_s, dt)
+        self._lag_decay = math.exp(-dt / rig.motor_lag_s) if rig.motor_lag_s > 0.0 else 0.0
         self.rims = (rim_left, rim_right)
         self.observer_gains = design_force_observer(
             0.5 * (rim_left.mass_kg + rim_right.mass_kg), dt, ctl.observer_bandwidth_hz
@@ -96,6 +103,9 @@ class HapticRenderer:
         # Commanded rim forces of the last tick and the motor forces measured then [N].
         self._cmd_left_n = 0.0
         self._cmd_right_n = 0.0
+        # Model of the produced (lagged, ripple-free) motor rim force at this tick [N].
+        self._lagged_left_n = 0.0
+        self._lagged_right_n = 0.0
         self.target_left_mps = 0.0
         self.target_right_mps = 0.0
         self.pushing_left = False
@@ -138,6 +148,8 @@ class HapticRenderer:
         self.ctrl_right.reset()
         self._cmd_left_n = 0.0
         self._cmd_right_n = 0.0
+        self._lagged_left_n = sensors.motor_left_torque_nm * self._force_per_torque
+        self._lagged_right_n = sensors.motor_right_torque_nm * self._force_per_torque
         self.target_left_mps = left
         self.target_right_mps = right
 
@@ -145,11 +157,20 @@ class HapticRenderer:
         """One tick: returns the motor torques to hold until the next tick."""
         fpt = self._force_per_torque
         avg = self._lag_avg
-        # Mean motor rim force over the last period, from its measured start and the command.
-        f_left = self._cmd_left_n + (sensors.motor_left_torque_nm * fpt - self._cmd_left_n) * avg
-        f_right = (
-            self._cmd_right_n + (sensors.motor_right_torque_nm * fpt - self._cmd_right_n) * avg
-        )
+        decay = self._lag_decay
+        # Mean motor rim force over the last period: the command through the (nominal) lag,
+        # from the modelled start of the period, plus whatever the drive reports beyond the
+        # model at its end (ripple, model error): the reported torque is a measurement.
+        cmd_l = self._cmd_left_n
+        cmd_r = self._cmd_right_n
+        d_l = self._lagged_left_n - cmd_l
+        d_r = self._lagged_right_n - cmd_r
+        end_l = cmd_l + d_l * decay
+        end_r = cmd_r + d_r * decay
+        f_left = cmd_l + d_l * avg + (sensors.motor_left_torque_nm * fpt - end_l)
+        f_right = cmd_r + d_r * avg + (sensors.motor_right_torque_nm * fpt - end_r)
+        self._lagged_left_n = end_l
+        self._lagged_right_n = end_r
         obs_l = self.obs_left
         obs_r = self.obs_right
         obs_l.update(sensors.encoder_left_counts * self._step_m, f_left)
@@ -160,22 +181,17 @@ class HapticRenderer:
             u_left, u_right = self._paper(obs_l, obs_r)
         self._cmd_left_n = u_left
         self._cmd_right_n = u_right
-        return RigCommand(u_left / fpt, u_right / fpt)
+        return _new_command(RigCommand, (u_left / fpt, u_right / fpt, *_COMMAND_TAIL))
 
-    def _admittance(
-        self, obs_l: RimForceObserver, obs_r: RimForceObserver
-    ) -> tuple[float, float]:
+    def _admittance(self, obs_l: RimForceObserver, obs_r: RimForceObserver) -> tuple[float, float]:
         chair = self.chair
-        half = self._half_b * chair.yaw_rate_radps
-        err_l = chair.speed_mps - half - obs_l.speed_mps
-        err_r = chair.speed_mps + half - obs_r.speed_mps
         f_hand_l = obs_l.hand_force_n
         f_hand_r = obs_r.hand_force_n
         chair.step(self.dt_s, f_hand_l, f_hand_r)
         half = self._half_b * chair.yaw_rate_radps
+        half_a = self._half_b * chair.yaw_accel_radps2
         w_l = chair.speed_mps - half
         w_r = chair.speed_mps + half
-        half_a = self._half_b * chair.yaw_accel_radps2
         rim_l, rim_r = self.rims
         ff_l = rim_l.mass_kg * (chair.accel_mps2 - half_a) - f_hand_l + rim_l.friction_n(w_l)
         ff_r = rim_r.mass_kg * (chair.accel_mps2 + half_a) - f_hand_r + rim_r.friction_n(w_r)
@@ -183,8 +199,8 @@ class HapticRenderer:
         self.target_right_mps = w_r
         limit = self._limit_n
         return (
-            self.ctrl_left.update(err_l, ff_l, limit),
-            self.ctrl_right.update(err_r, ff_r, limit),
+            self.ctrl_left.update(w_l - obs_l.speed_mps, ff_l, limit),
+            self.ctrl_right.update(w_r - obs_r.speed_mps, ff_r, limit),
         )
 
     def _paper(self, obs_l: RimForceObserver, obs_r: RimForceObserver) -> tuple[float, float]:

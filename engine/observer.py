@@ -27,9 +27,10 @@ class RimModel:
     viscous_nspm: float
 
     def friction_n(self, speed_mps: float) -> float:
-        return self.coulomb_n * math.tanh(
-            speed_mps / FRICTION_SMOOTHING_MPS
-        ) + self.viscous_nspm * speed_mps
+        return (
+            self.coulomb_n * math.tanh(speed_mps / FRICTION_SMOOTHING_MPS)
+            + self.viscous_nspm * speed_mps
+        )
 
 
 class RimForceObserver:
@@ -42,32 +43,42 @@ class RimForceObserver:
         self._l_pos = gains.l_pos
         self._l_vel = gains.l_vel
         self._l_force = gains.l_force
+        self._l_rate = gains.l_rate
+        self._c_pr = dt_s**3 / (6.0 * model.mass_kg)  # position per unit Ḟ over a period
+        self._c_vr = dt_s**2 / (2.0 * model.mass_kg)  # speed per unit Ḟ over a period
         self._coulomb = model.coulomb_n
         self._viscous = model.viscous_nspm
         self.position_m = 0.0
         self.speed_mps = 0.0
         self.hand_force_n = 0.0
+        self.hand_force_rate_nps = 0.0
 
     def reset(self, position_m: float, speed_mps: float = 0.0) -> None:
         self.position_m = position_m
         self.speed_mps = speed_mps
         self.hand_force_n = 0.0
+        self.hand_force_rate_nps = 0.0
 
     def update(self, measured_position_m: float, motor_force_n: float) -> None:
         """Predict over the last period with the motor force that acted, then correct.
 
-        ``motor_force_n`` is the mean rim force of the motor over the last period [N].
+        ``motor_force_n`` is the mean rim force of the motor over the last period [N]. After
+        the update ``hand_force_n`` estimates the hand force at the end of the period and
+        ``hand_force_rate_nps`` its slope.
         """
         dt = self._dt
         v = self.speed_mps
+        f = self.hand_force_n
+        rate = self.hand_force_rate_nps
         friction = self._coulomb * math.tanh(v / FRICTION_SMOOTHING_MPS) + self._viscous * v
-        acc = (self.hand_force_n + motor_force_n - friction) * self._inv_m
-        p_pred = self.position_m + dt * v + 0.5 * dt * dt * acc
-        v_pred = v + dt * acc
+        acc = (f + motor_force_n - friction) * self._inv_m
+        p_pred = self.position_m + dt * v + 0.5 * dt * dt * acc + self._c_pr * rate
+        v_pred = v + dt * acc + self._c_vr * rate
         innovation = measured_position_m - p_pred
         self.position_m = p_pred + self._l_pos * innovation
         self.speed_mps = v_pred + self._l_vel * innovation
-        self.hand_force_n += self._l_force * innovation
+        self.hand_force_n = f + dt * rate + self._l_force * innovation
+        self.hand_force_rate_nps = rate + self._l_rate * innovation
 
     @property
     def accel_mps2(self) -> float:

@@ -139,7 +139,7 @@ class ControlParams:
         25.0, "Hz", 1.0, 200.0, "closed-loop bandwidth of the roller speed controller"
     )
     observer_bandwidth_hz: float = _p(
-        120.0, "Hz", 1.0, 400.0, "bandwidth of the rim-force observer (admittance mode)"
+        40.0, "Hz", 1.0, 400.0, "bandwidth of the rim-force Kalman filter (admittance mode)"
     )
     paper_push_threshold_mps2: float = _p(
         0.05, "m/s²", 0.0, 5.0, "paper mode: roller acceleration above which the user pushes"

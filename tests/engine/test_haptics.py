@@ -1,0 +1,123 @@
+"""Renderer tests: observer convergence, coasting, fidelity bound, gains, anti-windup."""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+
+from app.simulation import sim_rig_config, simulate
+from drivers.sim import SimRigDriver
+from engine.chair import ChairState, VirtualChair
+from engine.control_design import design_force_observer, design_speed_lqr, design_speed_pid
+from engine.haptics import HapticRenderer
+from engine.observer import RimForceObserver, RimModel
+from engine.params import G_MPS2, SimParams
+from engine.rider_profile import load_rider
+from engine.scenario import load_scenario
+from engine.speed_control import LqrSpeedController, PidSpeedController
+
+
+class _Flat:
+    def __init__(self, crr: float = 0.01) -> None:
+        self.crr = crr
+
+    def sample(self, x_m: float, y_m: float) -> tuple[float, float, float, float]:
+        return 0.0, 0.0, self.crr, 1.0
+
+
+def _truth_rims(driver: SimRigDriver) -> tuple[RimModel, RimModel]:
+    t = driver.truth
+    return (
+        RimModel(t.left.mass_kg, t.left.coulomb_n, t.left.viscous_nspm),
+        RimModel(t.right.mass_kg, t.right.coulomb_n, t.right.viscous_nspm),
+    )
+
+
+def test_observer_converges_to_constant_hand_force() -> None:
+    params = SimParams()
+    driver = SimRigDriver(sim_rig_config(params, seed=3))
+    rims = _truth_rims(driver)
+    renderer = HapticRenderer(params, _Flat(), *rims)
+    renderer.reset(ChairState(), driver.read(0.0))
+    hand_n = 20.0
+    dt = renderer.dt_s
+    left: list[float] = []
+    right: list[float] = []
+    for k in range(1, 2000):
+        driver.apply_hand_torque_nm(hand_n * params.chair.wheel_radius_m, 0.0)
+        driver.write(renderer.update(driver.read(k * dt)))
+        left.append(renderer.obs_left.hand_force_n)
+        right.append(renderer.obs_right.hand_force_n)
+    # Mean over the last 0.5 s (per-tick noise ≈ 0.8 N from ripple and encoder jitter).
+    assert abs(float(np.mean(left[-500:])) - hand_n) < 0.5
+    assert abs(float(np.mean(right[-500:]))) < 0.5
+    assert renderer.obs_left.speed_mps > 0.2  # the rendered chair does move
+
+
+def test_coasting_decelerates_at_rolling_resistance() -> None:
+    params = SimParams()
+    crr = 0.02
+    chair = VirtualChair(params.chair, _Flat(crr))
+    chair.reset(ChairState(speed_mps=1.0))
+    for _ in range(500):
+        chair.step(1e-3, 0.0, 0.0)
+    assert math.isclose((1.0 - chair.speed_mps) / 0.5, crr * G_MPS2, rel_tol=1e-3)
+
+
+def test_flat_corridor_fidelity_bound() -> None:
+    scenario = load_scenario("flat_corridor")
+    res = simulate(SimParams(), scenario, load_rider(scenario.default_rider), 6.0)
+    assert res.fidelity.rms_speed_error_pct < 0.5
+    assert res.fidelity.end_position_error_m < 0.05
+
+
+def test_gains_finite_and_stable() -> None:
+    params = SimParams()
+    dt = params.control.period_s
+    lag = params.rig.motor_lag_s
+    lqr = design_speed_lqr(5.8, lag, dt, params.control.speed_bandwidth_hz)
+    assert all(math.isfinite(x) for x in (lqr.k_int, lqr.k_err, lqr.k_force))
+    assert all(abs(p) < 1.0 for p in lqr.closed_loop_poles)
+    pid = design_speed_pid(5.8, lag, dt, params.control.speed_bandwidth_hz)
+    assert pid.phase_margin_deg >= 50.0 and pid.kp > 0.0 and pid.ki > 0.0
+    obs = design_force_observer(5.8, dt, params.control.observer_bandwidth_hz)
+    assert obs.stable and len(obs.poles) == 4
+    assert all(math.isfinite(x) for x in (obs.l_pos, obs.l_vel, obs.l_force, obs.l_rate))
+
+
+def test_integrator_does_not_wind_up_while_saturated() -> None:
+    dt = 1e-3
+    gains = design_speed_lqr(5.8, 0.002, dt, 25.0)
+    pid = PidSpeedController(design_speed_pid(5.8, 0.002, dt, 25.0), dt)
+    lqr = LqrSpeedController(gains, dt, 0.002)
+    for ctrl in (pid, lqr):
+        for _ in range(2000):
+            u = ctrl.update(5.0, 0.0, 10.0)  # a huge error the limit cannot correct
+        assert u == 10.0 and ctrl.saturated
+        assert abs(ctrl.integral) < 1e-9
+
+
+def test_observer_estimate_is_unbiased_on_noise_free_model() -> None:
+    model = RimModel(5.0, 1.0, 0.5)
+    dt = 1e-3
+    obs = RimForceObserver(model, design_force_observer(5.0, dt, 40.0), dt)
+    obs.reset(0.0)
+    p = v = 0.0
+    for _ in range(2000):  # exact plant: constant 10 N hand, zero motor
+        f = 10.0 - model.friction_n(v)
+        p += v * dt + 0.5 * dt * dt * f / model.mass_kg
+        v += dt * f / model.mass_kg
+        obs.update(p, 0.0)
+    assert abs(obs.hand_force_n - 10.0) < 0.05
+    assert abs(obs.speed_mps - v) < 1e-3
+    assert np.isfinite(obs.hand_force_rate_nps)
+
+
+def test_pid_renderer_runs() -> None:
+    from engine.params import with_overrides
+
+    params = with_overrides(SimParams(), {"control.controller": "pid"})
+    scenario = load_scenario("flat_corridor")
+    res = simulate(params, scenario, load_rider(scenario.default_rider), 3.0)
+    assert res.fidelity.rms_speed_error_pct < 1.0
