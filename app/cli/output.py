@@ -10,6 +10,7 @@ from contextlib import contextmanager
 from typing import Any
 
 from rich.console import Console
+from rich.markup import escape
 from rich.progress import BarColumn, Progress, TextColumn, TimeRemainingColumn
 from rich.table import Table
 
@@ -40,11 +41,12 @@ def fmt(value: Any) -> str:
 
 
 def print_table(title: str, columns: Sequence[str], rows: Sequence[Sequence[Any]]) -> None:
-    table = Table(title=title, title_justify="left")
+    # Escaped: units in brackets ("[m/s]") would otherwise be read as rich markup.
+    table = Table(title=escape(title), title_justify="left")
     for col in columns:
-        table.add_column(col)
+        table.add_column(escape(col))
     for row in rows:
-        table.add_row(*(fmt(v) for v in row))
+        table.add_row(*(escape(fmt(v)) for v in row))
     # Off a terminal (pipes, CI logs) rich would wrap to 80 columns; give it room.
     Console(width=None if sys.stdout.isatty() else 160).print(table)
 

@@ -14,8 +14,6 @@ import math
 from pathlib import Path
 from typing import Any
 
-from rich.markup import escape
-
 from app.cli.errors import UsageError
 from app.cli.output import print_json, print_table, progress_bar
 from app.simulation import sim_rig_config
@@ -37,7 +35,7 @@ COLUMNS = (
 )
 """Headings of :class:`engine.reproduce.MetricsRow`'s fields: rise 10–90 %, settling into 2 %,
 steady-state error over the last 20 % of the hold, roller torque RMS over the whole test.
-print_table renders markup, so "[s]" would vanish as a style tag: they are escaped."""
+print_table escapes them, so "[s]" is not read as rich markup."""
 
 
 def add_parser(sub: Any) -> None:
@@ -122,7 +120,7 @@ def print_result(result: Reproduction, files: list[Path], seed: int) -> None:
     print_table(
         f"Paper speed tests, sim rig seed {seed}, {rate_hz:g} Hz, calibrated rim mass "
         f"{cal.left.mass_kg:.3f} / {cal.right.mass_kg:.3f} kg (worse side per row)",
-        [escape(c) for c in COLUMNS],
+        list(COLUMNS),
         [list(dataclasses.asdict(row).values()) for row in result.rows],
     )
     print(f"figures: {', '.join(str(f) for f in files)}")
