@@ -47,4 +47,14 @@ def _open_sim(**kwargs: Any) -> RigDriver:
     return SimRigDriver(config)
 
 
+def _open_serial(**kwargs: Any) -> RigDriver:
+    """``open_driver("serial", url="/dev/ttyACM0", actuator_count=2, ...)``."""
+    from drivers.serial import SerialRigDriver
+
+    if "url" not in kwargs:
+        raise ValueError("open_driver('serial'): url= is required (a port path or pyserial URL)")
+    return SerialRigDriver(**kwargs)
+
+
 register_driver("sim", _open_sim)
+register_driver("serial", _open_serial)
