@@ -33,7 +33,7 @@ MAX_POSITION_M = 1.0
 """Sanity bound of an actuator position or set-point field on the wire [m]."""
 MAX_DETAIL_BYTES = 64
 MAX_BODY_BYTES = 96
-"""Largest body + CRC of any valid frame (a STATE with 3 actuators is 46 + 2)."""
+"""Room for body + CRC of any valid frame (the largest, a 3-actuator STATE, is 50 + 2)."""
 MAX_ENCODED_BYTES = MAX_BODY_BYTES + MAX_BODY_BYTES // 254 + 2
 """Longest COBS run a decoder buffers before discarding it as oversize."""
 
