@@ -234,13 +234,13 @@ def test_after_the_route_end_the_rider_only_brakes() -> None:
 def test_spin_pushes_left_back_right_forward_then_stops() -> None:
     rider = VirtualRider(load_rider("spin"), [], seed=0)
     pushed = 0
-    for _, left, right in series(rider, 10.0):
+    for _, left, right in series(rider, 25.0):
         assert left <= 0.0 <= right
         pushed += left < 0.0 < right
-    assert pushed > 1000
+    assert pushed > 2500
     assert not rider.finished
-    assert rider.torque_nm(10.5, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0) == (0.0, 0.0)
-    assert rider.finished  # stop_after_s = 10 s
+    assert rider.torque_nm(25.5, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0) == (0.0, 0.0)
+    assert rider.finished  # stop_after_s = 25 s
 
 
 # -- robustness -------------------------------------------------------------------------------
