@@ -2,9 +2,8 @@
 
 Hand-checkable anchors: CRC-16/CCITT-FALSE of b"123456789" is 0x29B1; COBS of
 b"\\x11\\x22\\x00\\x33" is b"\\x03\\x11\\x22\\x02\\x33"; a STATE with 2 actuators has a
-38 + 2·4 = 46-byte
-body + 2 CRC bytes, so 48 raw bytes stuff into 49 (one code byte in front: frames are under
-254 bytes) and go out as 50 with the delimiter.
+38 + 2·4 = 46-byte body + 2 CRC bytes, so 48 raw bytes stuff into 49 (one code byte in
+front: frames are under 254 bytes) and go out as 50 with the delimiter.
 """
 
 from __future__ import annotations
