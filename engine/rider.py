@@ -91,6 +91,7 @@ class VirtualRider:
         "_friction_on",
         "_friction_right_nm",
         "_hands_off",
+        "_inv_hand_speed",
         "_inv_tau_per_s",
         "_last_perception_s",
         "_look_seg",
@@ -131,6 +132,7 @@ class VirtualRider:
         self._spin = profile.mode == "spin"
         self._peak_left_nm, self._peak_right_nm = profile.side_peaks_nm
         self._inv_tau_per_s = 1.0 / profile.brake_smoothing_s
+        self._inv_hand_speed = 1.0 / profile.max_hand_speed_mps
         self._build_route(route_xy_m)
         self.reset()
 
@@ -219,6 +221,15 @@ class VirtualRider:
             envelope = sin(phase_s * self._omega_radps)
             left = envelope * self._push_left_nm
             right = envelope * self._push_right_nm
+            # Force-velocity (Hill): a hand can only add force to a rim slower than it can
+            # move; the push fades linearly to nothing at max_hand_speed_mps.
+            inv_vmax = self._inv_hand_speed
+            if left != 0.0:
+                k = 1.0 - math.copysign(speed_left_mps, left) * inv_vmax
+                left *= 0.0 if not k > 0.0 else (k if k < 1.0 else 1.0)
+            if right != 0.0:
+                k = 1.0 - math.copysign(speed_right_mps, right) * inv_vmax
+                right *= 0.0 if not k > 0.0 else (k if k < 1.0 else 1.0)
         else:
             left = right = 0.0
         if self._friction_on:

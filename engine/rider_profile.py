@@ -102,6 +102,9 @@ class RiderProfile:
     jitter_frac: float = _p(
         0.0, "1", 0.0, 0.3, "seeded cycle-to-cycle spread (1 sigma) of peak, period, contact"
     )
+    max_hand_speed_mps: float = _p(
+        4.0, "m/s", 1.0, 10.0, "rim speed at which a push can no longer add force (Hill)"
+    )
     start_delay_s: float = _p(0.0, "s", 0.0, 600.0, "hands off until this time")
     stop_after_s: float | None = _p(
         None, "s", 0.1, 36000.0, "optional: stop (brake to rest, then hands off) at this time"

@@ -122,10 +122,11 @@ def test_no_push_at_or_above_target(speed_mps: float) -> None:
 
 
 def test_peak_scales_with_speed_deficit() -> None:
-    # 0.1 m/s short of 1.1 m/s at 4 per m/s: 40 % of the 35 N·m peak = 14 N·m
+    # 0.1 m/s short of 1.1 m/s at 4 per m/s: 40 % of the 35 N·m peak = 14 N·m, times the
+    # force-velocity factor at 1.0 m/s with a 4 m/s hand speed limit: 14 · (1 − 1/4) = 10.5
     rider = VirtualRider(flat_rider(target_speed_mps=1.1), [], seed=0)
     data = series(rider, 1.0, speed_mps=1.0)
-    assert data[225][1] == pytest.approx(14.0)
+    assert data[225][1] == pytest.approx(10.5)
     assert min(row[1] for row in data) >= 0.0
 
 
@@ -207,7 +208,9 @@ def test_asymmetric_rider_keeps_to_a_straight_route(seed: int) -> None:
     assert abs(end["speed"]) < 0.01  # braked to rest at the end
     # the learned split adds to the weak right side: balance needs 0.75(1 + u) = 1 − u,
     # u = 0.25/1.75 = 0.143
-    assert 0.08 < rider.steer_trim < 0.2
+    # Balance point 0.25/1.75 = 0.143 for equal wheel speeds; turning and the
+    # force-velocity factor move it a little.
+    assert 0.08 < rider.steer_trim < 0.25
 
 
 def test_symmetric_rider_follows_a_corner_and_stops_at_the_end() -> None:
