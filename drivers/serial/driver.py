@@ -171,7 +171,12 @@ class SerialRigDriver:
                 )
             if not acked and now >= next_hello:
                 hello_seq = self._next_seq()
-                self._port.write(encode_hello(hello_seq))
+                try:
+                    self._port.write(encode_hello(hello_seq))
+                except serial.SerialTimeoutException:
+                    # pyserial raises this when the write outlasts write_timeout even if it
+                    # completed (a preempted thread): count it, the retry covers a real loss.
+                    self._counts["write_errors"] += 1
                 next_hello = now + _HELLO_RETRY_S
             for frame in self._decoder.feed(self._port.read(_READ_CHUNK)):
                 if isinstance(frame, HelloAck) and frame.echo_seq == hello_seq:

@@ -22,7 +22,7 @@ import time
 import tty
 from typing import Any
 
-from drivers.serial.board import BoardModel
+from drivers.serial.board import WATCHDOG_S, BoardModel
 from drivers.serial.protocol import PROTOCOL_VERSION, FrameDecoder, encode_state
 from drivers.sim import SimRigConfig
 
@@ -131,9 +131,10 @@ class BoardEmulator:
         state_period_s: float = 0.001,
         baudrate: int = 2_000_000,
         version: int = PROTOCOL_VERSION,
+        watchdog_s: float = WATCHDOG_S,
     ) -> None:
         config = sim_config if sim_config is not None else SimRigConfig(seed=seed)
-        self.board = BoardModel(actuator_count, config, version=version)
+        self.board = BoardModel(actuator_count, config, version=version, watchdog_s=watchdog_s)
         self.state_period_s = state_period_s
         self._transport: _PtyTransport | _UrlTransport = (
             _PtyTransport() if url is None else _UrlTransport(url, baudrate)

@@ -8,6 +8,7 @@ every check in :data:`CHECKS` on every backend.
 
 from __future__ import annotations
 
+import itertools
 import math
 from collections.abc import Callable
 from typing import Protocol
@@ -50,7 +51,7 @@ def check_read_is_finite_and_seq_increases(b: ContractBackend) -> None:
             assert isinstance(s, RigSensors) and _finite(s), s
             assert isinstance(s.encoder_left_counts, int) and s.fault == "", s
             seqs.append(s.seq)
-        assert all(b2 >= a for a, b2 in zip(seqs, seqs[1:], strict=False)), seqs
+        assert all(b2 >= a for a, b2 in itertools.pairwise(seqs)), seqs
         assert seqs[-1] - seqs[0] >= 20, seqs  # one new sample per tick, give or take
     finally:
         d.close()
@@ -59,12 +60,12 @@ def check_read_is_finite_and_seq_increases(b: ContractBackend) -> None:
 def check_torque_is_reflected_within_a_few_ms(b: ContractBackend) -> None:
     d = b.open()
     try:
-        start = b.now_s()
-        while True:
+        for _ in range(10):  # the sim's 2 ms lag reaches 90 % in 4.6 ms
             s = _tick(b, d, RigCommand(2.0, -1.0))
             if s.motor_left_torque_nm > 1.8 and s.motor_right_torque_nm < -0.9:
                 break
-            assert b.now_s() - start < 0.015, f"torque not reflected within 15 ms: {s}"
+        else:
+            raise AssertionError(f"torque not reflected within 10 ticks: {s}")
     finally:
         d.close()
 

@@ -51,13 +51,21 @@ class SerialBackend:
         self.emulator = emulator
 
     def open(self) -> RigDriver:
-        return open_driver("serial", url=self.emulator.path)
+        # The contract is about behaviour, not deadlines (test_emulator.py checks those):
+        # generous timeouts keep a loaded CI machine from turning it into a timing test.
+        return open_driver("serial", url=self.emulator.path, link_timeout_s=0.5)
 
     def now_s(self) -> float:
         return time.monotonic()
 
     def wait_tick(self) -> None:
+        """One loop period, and at least one new board sample: a tick is a STATE, so a
+        machine loaded by other work stretches time but does not break the contract."""
+        sent = self.emulator.counts["states_sent"]
         time.sleep(self.tick_s)
+        deadline = time.monotonic() + 0.1
+        while self.emulator.counts["states_sent"] == sent and time.monotonic() < deadline:
+            time.sleep(0.0002)
 
     def set_estop(self, pressed: bool) -> None:
         self.emulator.set_estop(pressed)
@@ -72,7 +80,7 @@ def backend(request: pytest.FixtureRequest) -> Iterator[ContractBackend]:
     if request.param == "sim":
         yield SimBackend()
     else:
-        with BoardEmulator(seed=1) as emu:
+        with BoardEmulator(seed=1, watchdog_s=0.5) as emu:
             yield SerialBackend(emu)
     assert set(threading.enumerate()) <= threads_before, "a backend left a thread running"
 
