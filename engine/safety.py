@@ -30,15 +30,21 @@ _ESTOP_INPUT: Violation = (FaultCode.ESTOP_INPUT, "e-stop input pressed")
 class ReversalCounter:
     """Counts large reversals of a signal and flags ``n`` of them within ``window_s``.
 
-    A reversal is the signal coming back from its last extreme by more than ``band``
-    (hysteresis), so noise below the band never counts. ``n`` reversals inside the window
+    The signal is first low-passed at ``lowpass_alpha`` (the 100 Hz top of the band at
+    1 kHz), which halves white sensor noise and passes a 20 Hz oscillation at 98 %. A
+    reversal is the filtered signal coming back from its last extreme by more than
+    ``band`` (hysteresis), so noise below the band never counts. ``n`` reversals inside the window
     mean an oscillation of at least (n − 1) / (2 window) Hz with a peak-to-peak swing above
     the band; a 1 Hz push makes two reversals a second and never reaches ``n`` ≥ 3 in 0.5 s.
     """
 
-    __slots__ = ("_band", "_ext", "_i", "_n", "_rising", "_times", "_window")
+    __slots__ = ("_alpha", "_band", "_ext", "_i", "_n", "_rising", "_times", "_window", "_y")
 
-    def __init__(self, band: float, n: int, window_s: float) -> None:
+    def __init__(self, band: float, n: int, window_s: float, lowpass_alpha: float = 1.0) -> None:
+        if not 0.0 < lowpass_alpha <= 1.0:
+            raise ValueError(f"lowpass_alpha must be in (0, 1], got {lowpass_alpha!r}")
+        self._alpha = lowpass_alpha
+        self._y = 0.0
         self._band = band
         self._n = n
         self._window = window_s
@@ -53,10 +59,14 @@ class ReversalCounter:
         for k in range(self._n):
             times[k] = -math.inf
         self._ext = value
+        self._y = value
         self._rising = True
 
     def update(self, x: float, t_s: float) -> bool:
         """Feed one sample; True when the window now holds ``n`` reversals."""
+        y = self._y
+        x = y + self._alpha * (x - y)
+        self._y = x
         ext = self._ext
         if self._rising:
             if x >= ext:
@@ -86,7 +96,9 @@ class ReversalCounter:
 class SafetyMonitor:
     """The per-tick checks of DESIGN §6 over one rig with ``n_actuators`` actuators."""
 
-    def __init__(self, limits: SafetyLimits, encoder_step_m: float, n_actuators: int) -> None:
+    def __init__(
+        self, limits: SafetyLimits, encoder_step_m: float, n_actuators: int, dt_s: float
+    ) -> None:
         if not (_isfinite(encoder_step_m) and encoder_step_m > 0.0):
             raise ValueError(f"encoder_step_m must be a positive number, got {encoder_step_m!r}")
         self.limits = limits
@@ -112,11 +124,12 @@ class SafetyMonitor:
         self._overrun_ticks = lim.overrun_ticks
         band_t, band_v = lim.instability_torque_band_nm, lim.instability_speed_band_mps
         n, w = lim.instability_reversals, lim.instability_window_s
+        alpha = _lowpass_alpha(lim.instability_lowpass_hz, dt_s)
         self._osc = (
-            ReversalCounter(band_t, n, w),
-            ReversalCounter(band_t, n, w),
-            ReversalCounter(band_v, n, w),
-            ReversalCounter(band_v, n, w),
+            ReversalCounter(band_t, n, w, alpha),
+            ReversalCounter(band_t, n, w, alpha),
+            ReversalCounter(band_v, n, w, alpha),
+            ReversalCounter(band_v, n, w, alpha),
         )
         self.overruns = 0
         """Deadline overruns reported by the loop, in total."""
@@ -327,6 +340,12 @@ def _stale_detail(side: str, frozen_s: float, speed_mps: float, torque_nm: float
         f"{side} encoder frozen for {frozen_s * 1e3:.0f} ms at speed {speed_mps:.3f} m/s, "
         f"torque {torque_nm:.3f} N·m"
     )
+
+
+def _lowpass_alpha(cutoff_hz: float, dt_s: float) -> float:
+    """Discrete first-order low-pass gain: dt / (τ + dt) with τ = 1 / (2π f_c)."""
+    tau = 1.0 / (2.0 * math.pi * cutoff_hz)
+    return dt_s / (tau + dt_s)
 
 
 def _osc_detail(signal: str, lim: SafetyLimits) -> str:

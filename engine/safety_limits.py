@@ -144,6 +144,9 @@ class SafetyLimits:
     instability_speed_band_mps: float = _p(
         0.1, "m/s", 0.001, 5.0, "speed swing counted as a reversal (hysteresis)"
     )
+    instability_lowpass_hz: float = _p(
+        100.0, "Hz", 1.0, 10000.0, "low-pass before the oscillation detector (band top)"
+    )
     brake_decel_mps2: float = _p(1.0, "m/s²", 0.05, 10.0, "controlled stop: reference decel")
     brake_torque_nm: float = _p(2.0, "N·m", 0.0, 200.0, "controlled stop: largest braking torque")
     brake_gain_nm_per_mps: float = _p(

@@ -132,7 +132,7 @@ class Supervisor:
         self.limits = limits
         self.level_setpoints_m = level
         self.dt_s = dt_s
-        self.monitor = SafetyMonitor(limits, encoder_step_m, len(level))
+        self.monitor = SafetyMonitor(limits, encoder_step_m, len(level), dt_s)
         self.events: deque[Event] = deque(maxlen=events_maxlen)
         self.rejected_commands = 0
         self.torque_clamps = 0
