@@ -29,6 +29,7 @@ from types import MappingProxyType
 from drivers.base import RigCommand, RigSensors
 from engine.safety import SafetyMonitor
 from engine.safety_limits import SAFE_ACTIONS, FaultCode, SafetyLimits
+from engine.safety_stop import BrakeRamp, LevelRamp
 
 _isfinite = math.isfinite
 _new_command = tuple.__new__  # skips the NamedTuple's Python-level __new__ in the loop
@@ -146,7 +147,6 @@ class Supervisor:
         self._needs_resync = True
         self._soft = limits.torque_soft_limit_nm
         self._stroke = stroke
-        self._level_step_max = limits.level_rate_mps * 2.0 * dt_s
         # Last tick's inputs that a transition starts from.
         self._last_t = -math.inf
         self._last_violation_t = -math.inf
@@ -156,14 +156,8 @@ class Supervisor:
         self._last_app_age = math.inf
         self._last_vl = 0.0
         self._last_vr = 0.0
-        # Safe-output state: braking ramp and platform hold/level ramp.
-        self._braking = False
-        self._brake_t0 = 0.0
-        self._brake_v0 = (0.0, 0.0)
-        self._hold: tuple[float, ...] = ()
-        self._level_at = math.inf  # tick time from which the platform ramps to level
-        self._ramp: list[float] = []
-        self._ramp_t = 0.0
+        self._brake = BrakeRamp(limits)
+        self._platform = LevelRamp(limits, level, dt_s)
 
     # --- read-only views -------------------------------------------------------------
 
@@ -193,7 +187,7 @@ class Supervisor:
     @property
     def braking(self) -> bool:
         """A controlled braking ramp is in progress."""
-        return self._braking
+        return self._brake.active
 
     def acknowledge_resync(self) -> None:
         if self._needs_resync:
@@ -265,7 +259,7 @@ class Supervisor:
         self.events.append((t_s, "transition", f"{old} → {new} ({why})"))
         if new is S.RUNNING:
             self._needs_resync = True
-            self._braking = False
+            self._brake.cancel()
             self.monitor.reset_motion()
         elif new is S.PAUSED:
             self._start_brake(t_s)
@@ -289,21 +283,16 @@ class Supervisor:
         if action.brake:
             self._start_brake(record.t_s)
         else:
-            self._braking = False
+            self._brake.cancel()
         self._hold_platform(
             level_after_s=self.limits.level_delay_s if action.level else None, t_s=record.t_s
         )
 
     def _start_brake(self, t_s: float) -> None:
-        self._braking = True
-        self._brake_t0 = t_s
-        self._brake_v0 = (self._last_vl, self._last_vr)
+        self._brake.start(t_s, self._last_vl, self._last_vr)
 
     def _hold_platform(self, level_after_s: float | None, t_s: float) -> None:
-        self._hold = self._last_positions
-        self._ramp = list(self._last_positions)
-        self._ramp_t = t_s
-        self._level_at = math.inf if level_after_s is None else t_s + level_after_s
+        self._platform.hold(t_s, self._last_positions, level_after_s)
 
     # --- the tick --------------------------------------------------------------------
 
@@ -353,16 +342,16 @@ class Supervisor:
         if state is S.HOMING:
             return _new_command(RigCommand, (0.0, 0.0, self._clamp_setpoints(proposed[2])))
         left = right = 0.0
-        if self._braking:
-            left, right = self._brake(t_s, speed_left_mps, speed_right_mps)
-        return _new_command(RigCommand, (left, right, self._platform(t_s)))
+        if self._brake.active:
+            left, right = self._brake.update(t_s, speed_left_mps, speed_right_mps)
+        return _new_command(RigCommand, (left, right, self._platform.update(t_s)))
 
     def _on_breach(self, t_s: float, code: FaultCode, detail: str) -> None:
         self._last_violation_t = t_s
         state = self._state
         if state is S.ESTOP or (state is S.FAULT and code is not FaultCode.ESTOP_INPUT):
             self.latched_breaches += 1
-            self._braking = False  # a second problem during a controlled stop: torque off
+            self._brake.cancel()  # a second problem during a controlled stop: torque off
             return
         new = S.ESTOP if code is FaultCode.ESTOP_INPUT else S.FAULT
         self._latch(new, FaultRecord(code, detail, t_s))
@@ -391,42 +380,3 @@ class Supervisor:
             return ()
         stroke = self._stroke
         return tuple(min(stroke, max(0.0, x)) for x in setpoints)
-
-    def _brake(self, t_s: float, vl: float, vr: float) -> tuple[float, float]:
-        """The controlled stop: track a speed ramp to rest; brake only, never drive."""
-        lim = self.limits
-        elapsed = t_s - self._brake_t0
-        v0l, v0r = self._brake_v0
-        drop = lim.brake_decel_mps2 * elapsed
-        ref_l = math.copysign(max(0.0, abs(v0l) - drop), v0l)
-        ref_r = math.copysign(max(0.0, abs(v0r) - drop), v0r)
-        rest = lim.stop_speed_mps
-        ramp_done = ref_l == 0.0 and ref_r == 0.0
-        at_rest = abs(vl) < rest and abs(vr) < rest
-        timeout = max(abs(v0l), abs(v0r)) / lim.brake_decel_mps2 + lim.brake_settle_s
-        if (ramp_done and at_rest) or elapsed > timeout:
-            self._braking = False
-            return 0.0, 0.0
-        return _brake_torque(ref_l, vl, lim), _brake_torque(ref_r, vr, lim)
-
-    def _platform(self, t_s: float) -> tuple[float, ...]:
-        """Hold, then (from ``_level_at``) ramp each set-point to level at ≤ level_rate."""
-        if t_s < self._level_at or not self._ramp:
-            return self._hold
-        ramp = self._ramp
-        step = self.limits.level_rate_mps * (t_s - max(self._ramp_t, self._level_at))
-        step = min(max(step, 0.0), self._level_step_max)
-        self._ramp_t = t_s
-        for i, target in enumerate(self.level_setpoints_m):
-            x = ramp[i]
-            ramp[i] = min(x + step, target) if x < target else max(x - step, target)
-        return tuple(ramp)
-
-
-def _brake_torque(ref_mps: float, v_mps: float, lim: SafetyLimits) -> float:
-    torque = lim.brake_gain_nm_per_mps * (ref_mps - v_mps)
-    cap = lim.brake_torque_nm
-    torque = max(-cap, min(cap, torque))
-    if torque * v_mps > 0.0 or not _isfinite(torque):
-        return 0.0  # the brake may only oppose the motion
-    return torque
