@@ -336,6 +336,14 @@ class Supervisor:
             running = False
         if running:
             if not self._needs_resync:
+                left, right, setpoints = proposed
+                soft = self._soft
+                if (
+                    -soft <= left <= soft
+                    and -soft <= right <= soft
+                    and (not setpoints or 0.0 <= min(setpoints) <= max(setpoints) <= self._stroke)
+                ):
+                    return proposed  # the common case: nothing to clamp, nothing to copy
                 return self._pass(proposed)
             self.unsynced_ticks += 1
             return _new_command(RigCommand, (0.0, 0.0, sensors.actuator_positions_m))
