@@ -7,15 +7,32 @@ coast-down, then a brake to rest. Both sides run at once (they are mechanically 
 on the rig), each advancing through the phases on its own measured speed. Each side is then
 fitted to ``F_motor = m·a + F_c·sgn(v) + b·v`` by linear least squares.
 
-The fit uses the modulating-function (integrated) form rather than differentiated encoder
-positions: over windows of length T, with φ = sin²(πt/T) (φ and φ' vanish at both ends),
-integration by parts turns ``∫φ·m·a`` into ``m·∫φ''·p`` and ``∫φ·b·v`` into ``−b·∫φ'·p``, so
-only positions enter, nothing is differentiated, and the torque steps need no exclusion
-zone. Measured over seeds 0-7 (16 sides): a Savitzky-Golay fit (101 samples, cubic) on all
-samples errs by up to 1.8 % in mass, because it smears each torque step over its window;
-with the samples near the steps dropped it reaches 0.20 % in mass and 0.08 N in Coulomb
-friction, the integrated form 0.24 % and 0.07 N with no exclusion zones to tune.
-The applied force is the command through the nominal motor lag.
+The fit is an exact discrete balance of momentum, so only positions enter and nothing is
+differentiated: with v̄_k = (p_k+1 − p_k)/Δt the mean speed over tick k, v̄_k − v̄_k−1 is the
+integral of the acceleration against the hat function at t_k, so over a window with weights
+ψ_k = sin²(πt_k/T) (zero at both ends)
+``m·Σ ψ_k(v̄_k − v̄_k−1) = Σ ψ̄_k Δt·(F̄_k − F_c·sgn v − b·v̄_k)``, ψ̄_k the mean of ψ over
+tick k, F̄_k the mean rim force over it. This has no quadrature error (the sinusoidal
+modulating-function form with trapezoid integrals had a −(2πΔt/T)²/12 bias in mass,
+−0.03 % at T = 0.1 s) and the torque steps need no exclusion zone.
+
+F̄_k comes from the drive's reported torque, not the command alone: the command through the
+nominal motor lag gives the smooth part (its exact mean over the tick), and the reported
+torque at the tick's end minus that lag model's end value adds what the drive produced on
+top of it (its ripple). The ripple was the dominant error: σ = 0.002 × limit is 0.73 N at the
+rim per 1 ms tick, and from the command alone it left errors of up to 0.07 N in Coulomb
+friction and 0.3 % in mass over seeds 0-15. Using the reading at the tick's *start* (the lag
+response from it toward the command) recovers only 79 % of it (the reading carries the
+ripple of the tick just ended); the reading at the tick's end carries the tick's own.
+Measured over seeds 0-15 (32 sides), worst errors in mass, Coulomb and viscous friction:
+command through the lag with 0.1 s sinusoidal windows 0.37 %, 0.068 N, 0.058 N·s/m;
+start-of-tick reading 0.11 %, 0.015 N, 0.014 N·s/m; end-of-tick reading 0.052 %, 0.005 N,
+0.003 N·s/m; plus the exact discrete form 0.020 %, 0.005 N, 0.0025 N·s/m; plus 0.2 s
+windows 0.004 %, 0.0010 N, 0.0007 N·s/m. The reported uncertainties cover the errors
+(rms error/std 0.85-1.03, largest 2.3 over the 32 sides). A plant lag 50 % off the nominal
+one (1 or 3 ms) costs little (Coulomb ≤ 3 mN): the reading carries the true lag state.
+Below 1 kHz the sim plant takes several substeps per tick and the reading shows only the
+last one's ripple, so at 500 Hz the errors are back at the command-only level (0.1 N).
 Values come with standard uncertainties from the residual covariance, and implausible
 results raise :class:`CalibrationError` with a one-line reason.
 """
@@ -54,7 +71,9 @@ _SETTLE_S = 0.2
 _PHASE_TIMEOUT_S = 6.0
 _OVERSPEED_MPS = SWEEP_SPEED_MPS + 1.0
 _SPEED_BASE_TICKS = 10
-_WINDOW_S = 0.1
+_WINDOW_S = 0.2
+"""Length of the fit's windows [s]: 0.05 / 0.1 / 0.2 / 0.3 s gave worst Coulomb errors of
+12 / 5 / 1.0 / 0.6 mN (encoder noise weighs less in longer windows, fewer fit between zeros)."""
 _MIN_FIT_SPEED_MPS = 0.05
 
 
@@ -151,12 +170,12 @@ def run_calibration(
     if not (math.isfinite(wheel_radius_m) and wheel_radius_m > 0.0):
         raise ValueError(f"wheel_radius_m must be positive, got {wheel_radius_m!r}")
     try:
-        t, p_l, p_r, f_l, f_r = _sweep(driver, rig, rate_hz, clock, abort)
+        t, p_l, p_r, f_l, f_r, r_l, r_r = _sweep(driver, rig, rate_hz, clock, abort)
     finally:
         driver.safe_stop()
-    lag_s = rig.motor_lag_s
-    left = _identify("left", t, p_l, f_l, lag_s)
-    right = _identify("right", t, p_r, f_r, lag_s)
+    lag_s, limit_n = rig.motor_lag_s, rig.rim_force_limit_n
+    left = _identify("left", t, p_l, _applied_force(t, f_l, r_l, lag_s, limit_n))
+    right = _identify("right", t, p_r, _applied_force(t, f_r, r_r, lag_s, limit_n))
     return CalibrationResult(left, right, float(t[-1] - t[0]))
 
 
@@ -166,8 +185,9 @@ def _sweep(
     rate_hz: float,
     clock: Callable[[], float] | None,
     abort: Callable[[], str] | None = None,
-) -> tuple[FloatArray, FloatArray, FloatArray, FloatArray, FloatArray]:
-    """Drive the sweep; returns times, rim positions and commanded rim forces per tick."""
+) -> tuple[FloatArray, ...]:
+    """Drive the sweep; per tick: times, rim positions (left, right), commanded rim forces
+    (left, right) and the rim forces the drives report (left, right)."""
     step_m = rig.encoder_step_m
     torque_per_n = 1.0 / rig.rim_force_per_motor_torque_per_m
     period_s = 1.0 / rate_hz
@@ -176,6 +196,8 @@ def _sweep(
     times: list[float] = []
     pos: tuple[list[float], list[float]] = ([], [])
     forces: tuple[list[float], list[float]] = ([], [])
+    reported: tuple[list[float], list[float]] = ([], [])
+    force_per_torque = rig.rim_force_per_motor_torque_per_m
     t0 = clock() if clock is not None else 0.0
     base = _SPEED_BASE_TICKS
     for k in range(max_ticks):
@@ -192,6 +214,8 @@ def _sweep(
         times.append(t_s)
         cmd = [0.0, 0.0]
         counts = (sensors.encoder_left_counts, sensors.encoder_right_counts)
+        reported[0].append(sensors.motor_left_torque_nm * force_per_torque)
+        reported[1].append(sensors.motor_right_torque_nm * force_per_torque)
         for i, phases in enumerate(sides):
             p = counts[i] * step_m
             pos[i].append(p)
@@ -208,9 +232,8 @@ def _sweep(
         driver.write(RigCommand(cmd[0], cmd[1]))
     else:
         raise CalibrationError("calibration did not finish in its time budget")
-    arrays = (times, pos[0], pos[1], forces[0], forces[1])
-    t, p_l, p_r, f_l, f_r = (np.asarray(a, dtype=np.float64) for a in arrays)
-    return t, p_l, p_r, f_l, f_r
+    arrays = (times, pos[0], pos[1], forces[0], forces[1], reported[0], reported[1])
+    return tuple(np.asarray(a, dtype=np.float64) for a in arrays)
 
 
 def _wait_until(clock: Callable[[], float], deadline_s: float) -> float:
@@ -222,29 +245,38 @@ def _wait_until(clock: Callable[[], float], deadline_s: float) -> float:
     return now
 
 
-def _applied_force(t: FloatArray, commanded: FloatArray, lag_s: float) -> FloatArray:
-    """Mean rim force over each interval [t_k, t_k+1): the command through the motor lag."""
+def _applied_force(
+    t: FloatArray, commanded: FloatArray, reported: FloatArray, lag_s: float, limit_n: float
+) -> FloatArray:
+    """Mean rim force over each tick [t_k, t_k+1) [N].
+
+    The command (clamped as the drive clamps it) through the first-order lag, started from
+    the drive's first reading, gives the lag state τ_k and its exact mean over the tick,
+    c + (τ_k − c)·(λ/Δt)(1 − e^(−Δt/λ)); the drive's reading at t_k+1 minus τ_k+1 is what it
+    produced beyond that model over the tick (ripple) and is added.
+    """
     dt = np.diff(t)
-    cmd = commanded[:-1]
-    if lag_s <= 0.0:
-        return cmd.copy()
-    decay = np.exp(-dt / lag_s)
-    mean = np.empty_like(cmd)
-    produced = 0.0
+    cmd = np.clip(commanded[:-1], -limit_n, limit_n)
+    if lag_s > 0.0:
+        decay = np.exp(-dt / lag_s)
+        mean_frac = lag_s * (1.0 - decay) / dt
+    else:
+        decay = mean_frac = np.zeros_like(dt)
+    tau = np.empty_like(reported)
+    tau[0] = reported[0]
+    state = float(reported[0])
     for k in range(cmd.size):  # one pass, configure-time only
-        d = produced - cmd[k]
-        mean[k] = cmd[k] + d * lag_s * (1.0 - decay[k]) / dt[k]
-        produced = cmd[k] + d * decay[k]
+        state = float(cmd[k] + (state - cmd[k]) * decay[k])
+        tau[k + 1] = state
+    mean: FloatArray = cmd + (tau[:-1] - cmd) * mean_frac + (reported[1:] - tau[1:])
     return mean
 
 
-def _identify(
-    side: str, t: FloatArray, p: FloatArray, commanded: FloatArray, lag_s: float
-) -> SideCalibration:
-    force = _applied_force(t, commanded, lag_s)
-    t_mid = 0.5 * (t[:-1] + t[1:])
+def _identify(side: str, t: FloatArray, p: FloatArray, force: FloatArray) -> SideCalibration:
+    """Fit ``m·a = F − F_c·sgn(v) − b·v`` to one side's positions and mean tick forces."""
     dt = np.diff(t)
-    v_mid = np.diff(p) / dt
+    dp = np.diff(p)
+    v_mean = dp / dt
     rows: list[list[float]] = []
     rhs: list[float] = []
     start = 0
@@ -252,32 +284,24 @@ def _identify(
         stop = int(np.searchsorted(t, t[start] + _WINDOW_S))
         if stop >= t.size:
             break
-        seg = slice(start, stop + 1)
-        tau = t[seg] - t[start]
-        length = tau[-1]
-        w = np.pi / length
-        # Trapezoid weights on the samples; phi and phi' vanish at both ends.
-        weights = np.gradient(tau) if tau.size > 2 else np.full(tau.size, length / 2)
-        weights[0] = 0.5 * (tau[1] - tau[0])
-        weights[-1] = 0.5 * (tau[-1] - tau[-2])
-        d2phi = 2.0 * w * w * np.cos(2.0 * w * tau)
-        dphi = w * np.sin(2.0 * w * tau)
-        mid = slice(start, stop)
-        phi_mid = np.sin(w * (t_mid[mid] - t[start])) ** 2
-        v_seg = v_mid[mid]
-        p_seg = p[seg] - p[start]
+        ticks = slice(start, stop)
+        tau = t[start : stop + 1] - t[start]
         start = stop
+        v_seg = v_mean[ticks]
         if np.min(np.abs(v_seg)) < _MIN_FIT_SPEED_MPS or np.ptp(np.sign(v_seg)) > 0:
             continue  # Coulomb friction through zero speed is not sgn(v)
-        norm = float(np.sum(phi_mid * dt[mid]))
+        psi = np.sin(np.pi * tau / tau[-1]) ** 2  # at the ticks; zero at both ends
+        psi_bar = 0.5 * (psi[:-1] + psi[1:])  # mean over each tick (ψ linear between ticks)
+        weight = psi_bar * dt[ticks]
+        norm = float(np.sum(weight))
         rows.append(
             [
-                float(np.sum(d2phi * p_seg * weights)) / norm,
+                float(np.sum(psi[1:-1] * np.diff(v_seg))) / norm,
                 float(np.sign(v_seg[0])),
-                -float(np.sum(dphi * p_seg * weights)) / norm,
+                float(np.sum(psi_bar * dp[ticks])) / norm,
             ]
         )
-        rhs.append(float(np.sum(phi_mid * force[mid] * dt[mid])) / norm)
+        rhs.append(float(np.sum(weight * force[ticks])) / norm)
     if len(rows) < 6:
         raise CalibrationError(f"{side} wheel: too little motion to identify ({len(rows)} windows)")
     a = np.asarray(rows)

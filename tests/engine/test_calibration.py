@@ -1,13 +1,16 @@
 """Calibration on the perturbed simulated rig: the identified values against the plant's truth.
 
 The sim rig's true mass is the nominal 5.130 kg scaled by 0.85–1.15 per side, its friction
-the nominal 2 N and 0.6 N·s/m scaled by 0.5–2, so nothing is identified by luck.
+the nominal 2 N and 0.6 N·s/m scaled by 0.5–2, so nothing is identified by luck. The
+renderer integrates any friction error into speed drift (0.07 N → ~1.4 mm/s per second on a
+49 kg virtual half-chair), hence the tolerances of 0.01 N and 0.05 % below.
 """
 
 from __future__ import annotations
 
 import math
 
+import numpy as np
 import pytest
 
 from drivers.base import RigCommand, RigSensors
@@ -52,19 +55,61 @@ class RecordingDriver:
         self.inner.close()
 
 
-@pytest.mark.parametrize("seed", range(8))
+SEEDS = range(16)
+
+
+def _errors(seed: int) -> list[tuple[float, float, float, float, float, float]]:
+    """Per side: (mass, Coulomb, viscous) error and its reported standard uncertainty."""
+    driver = SimRigDriver(SimRigConfig(seed=seed))
+    result = run_calibration(driver, RIG, WHEEL_RADIUS_M)
+    out = []
+    for cal, truth in ((result.left, driver.truth.left), (result.right, driver.truth.right)):
+        out.append(
+            (
+                cal.mass_kg - truth.mass_kg,
+                cal.mass_std_kg,
+                cal.coulomb_n - truth.coulomb_n,
+                cal.coulomb_std_n,
+                cal.viscous_nspm - truth.viscous_nspm,
+                cal.viscous_std_nspm,
+            )
+        )
+    return out
+
+
+@pytest.mark.parametrize("seed", SEEDS)
 def test_identifies_the_perturbed_rig(seed: int) -> None:
     driver = SimRigDriver(SimRigConfig(seed=seed))
     result = run_calibration(driver, RIG, WHEEL_RADIUS_M)
     for cal, truth in ((result.left, driver.truth.left), (result.right, driver.truth.right)):
-        assert cal.mass_kg == pytest.approx(truth.mass_kg, rel=0.02)
-        assert abs(cal.coulomb_n - truth.coulomb_n) <= max(0.1 * truth.coulomb_n, 0.2)
-        assert abs(cal.viscous_nspm - truth.viscous_nspm) <= max(0.1 * truth.viscous_nspm, 0.2)
-        assert 0.0 < cal.mass_std_kg < 0.01 * cal.mass_kg
+        assert cal.mass_kg == pytest.approx(truth.mass_kg, rel=5e-4)
+        assert abs(cal.coulomb_n - truth.coulomb_n) <= 0.01
+        assert abs(cal.viscous_nspm - truth.viscous_nspm) <= 0.01
+        # The friction force at 1 m/s, which the renderer integrates into speed drift.
+        at_1mps = cal.coulomb_n + cal.viscous_nspm - truth.coulomb_n - truth.viscous_nspm
+        assert abs(at_1mps) <= 0.01
+        assert 0.0 < cal.mass_std_kg < 1e-3 * cal.mass_kg
         assert cal.coulomb_std_n > 0.0 and cal.viscous_std_nspm > 0.0
         assert 0.0 < cal.rms_residual_n < 1.0
     assert 2.0 < result.duration_s < 8.0  # "a few seconds in all"
     assert driver.motor_torque_nm == (0.0, 0.0)
+
+
+def test_reported_uncertainties_cover_the_errors() -> None:
+    e = np.array([row for seed in SEEDS for row in _errors(seed)])
+    ratios = e[:, 0::2] / e[:, 1::2]  # error / std for mass, Coulomb, viscous over 32 sides
+    rms = np.sqrt(np.mean(ratios**2, axis=0))
+    assert np.all((rms > 0.5) & (rms < 2.0)), rms
+    assert np.max(np.abs(ratios)) < 4.0
+
+
+def test_ripple_the_drive_reports_is_accounted_for() -> None:
+    # 30 % of the torque limit as ripple (109 N σ at the rim): the drive reports it, so the
+    # fit subtracts it rather than averaging it out.
+    driver = SimRigDriver(SimRigConfig(seed=0, torque_ripple_frac=0.3))
+    result = run_calibration(driver, RIG, WHEEL_RADIUS_M)
+    assert result.left.mass_kg == pytest.approx(driver.truth.left.mass_kg, rel=1e-3)
+    assert result.left.coulomb_n == pytest.approx(driver.truth.left.coulomb_n, abs=0.01)
 
 
 def test_reaches_the_sweep_speed_and_reverses() -> None:
@@ -102,12 +147,29 @@ def test_blocked_wheel_is_refused_and_motors_end_at_zero() -> None:
     assert rec.calls.count("read") <= 6_100
 
 
-def test_noisy_drive_gives_an_implausible_result_that_is_refused() -> None:
-    # 30 % of the torque limit as ripple (109 N σ at the rim) swamps the friction.
-    driver = SimRigDriver(SimRigConfig(seed=0, torque_ripple_frac=0.3))
+class NoisyTorqueSensor(RecordingDriver):
+    """A drive whose reported torque carries noise it does not produce (a bad current sense)."""
+
+    def __init__(self, inner: SimRigDriver, sigma_nm: float) -> None:
+        super().__init__(inner)
+        self.rng = np.random.default_rng(0)
+        self.sigma_nm = sigma_nm
+
+    def read(self, t_s: float) -> RigSensors:
+        s = super().read(t_s)
+        n_l, n_r = self.rng.standard_normal(2) * self.sigma_nm
+        return s._replace(
+            motor_left_torque_nm=s.motor_left_torque_nm + n_l,
+            motor_right_torque_nm=s.motor_right_torque_nm + n_r,
+        )
+
+
+def test_noisy_torque_reading_gives_an_implausible_result_that_is_refused() -> None:
+    # 30 % of the torque limit as reading noise (109 N σ at the rim) swamps the friction.
+    rec = NoisyTorqueSensor(SimRigDriver(SimRigConfig(seed=0)), 0.3 * 8.0)
     with pytest.raises(CalibrationError, match=r"negative friction|uncertainty|outside"):
-        run_calibration(driver, RIG, WHEEL_RADIUS_M)
-    assert driver.motor_torque_nm == (0.0, 0.0)
+        run_calibration(rec, RIG, WHEEL_RADIUS_M)
+    assert rec.inner.motor_torque_nm == (0.0, 0.0)
 
 
 def test_a_massless_wheel_overspeeds_and_is_refused() -> None:
@@ -127,6 +189,20 @@ def test_estop_and_fault_abort() -> None:
         run_calibration(driver, RIG, WHEEL_RADIUS_M)
 
 
+def test_abort_hook_stops_the_sweep_with_the_motors_at_zero() -> None:
+    rec = RecordingDriver(SimRigDriver(SimRigConfig(seed=0)))
+    polls = iter(range(10**6))
+
+    def abort() -> str:
+        return "stop requested" if next(polls) >= 500 else ""
+
+    with pytest.raises(CalibrationError, match="calibration aborted: stop requested"):
+        run_calibration(rec, RIG, WHEEL_RADIUS_M, abort=abort)
+    assert rec.calls.count("read") == 501
+    assert rec.calls[-1] == "safe_stop"
+    assert rec.inner.motor_torque_nm == (0.0, 0.0)
+
+
 def test_paced_by_a_clock() -> None:
     # A fake clock that moves 1 ms per call: paced, but as fast as the headless run.
     ticks = iter(range(10**7))
@@ -136,7 +212,7 @@ def test_paced_by_a_clock() -> None:
 
     driver = SimRigDriver(SimRigConfig(seed=4))
     result = run_calibration(driver, RIG, WHEEL_RADIUS_M, clock=clock)
-    assert result.left.mass_kg == pytest.approx(driver.truth.left.mass_kg, rel=0.02)
+    assert result.left.mass_kg == pytest.approx(driver.truth.left.mass_kg, rel=1e-3)
 
 
 GOOD = SideCalibration(5.0, 0.01, 2.0, 0.03, 0.6, 0.02, 0.08)
