@@ -101,6 +101,8 @@ class BoardModel:
         self.watchdog_tripped = False
         self._rearm_count = 0
         self._last_cmd_s = -math.inf
+        self.tripped_at_s = math.nan
+        """Board time of the latest watchdog trip [s]."""
         self._t_s: float | None = None
         self._stuck_counts = 0
         self._enc = (0, 0)
@@ -165,7 +167,9 @@ class BoardModel:
         self.echo_seq = cmd.seq
         self.counts["commands_applied"] += 1
         self._motors_enabled = bool(cmd.enable & EN_MOTORS)
-        self._cmd_nm = (cmd.torque_left_nm, cmd.torque_right_nm) if self._motors_enabled else (0, 0)
+        self._cmd_nm = (
+            (cmd.torque_left_nm, cmd.torque_right_nm) if self._motors_enabled else (0.0, 0.0)
+        )
         if cmd.enable & EN_ACTUATORS:
             self._setpoints_m = [min(max(x, 0.0), STROKE_M) for x in cmd.setpoints_m]
         else:
@@ -199,6 +203,7 @@ class BoardModel:
         """Advance the plant and actuators to ``now_s`` and run the watchdog."""
         if self._armed and not self.watchdog_tripped and now_s - self._last_cmd_s > self.watchdog_s:
             self.watchdog_tripped = True
+            self.tripped_at_s = now_s
             self._rearm_count = 0
             self.counts["watchdog_trips"] += 1
             self._hold()
@@ -261,6 +266,21 @@ class BoardModel:
             FAULT_WATCHDOG if self.watchdog_tripped else 0,
             tuple(self.positions_m),
         )
+
+    @property
+    def last_command_s(self) -> float:
+        """Board time of the latest valid COMMAND [s]."""
+        return self._last_cmd_s
+
+    @property
+    def commanded_torque_nm(self) -> tuple[float, float]:
+        """The torque set-points last applied [N·m] (before the plant's own clamp)."""
+        return self._cmd_nm
+
+    @property
+    def setpoints_m(self) -> tuple[float, ...]:
+        """Where the actuators are heading [m] (their positions when holding)."""
+        return tuple(self._setpoints_m)
 
     @property
     def motor_torque_nm(self) -> tuple[float, float]:

@@ -350,6 +350,11 @@ class SerialRigDriver:
         return 0 if self._state is None else self._state.echo_seq
 
     @property
+    def last_state_s(self) -> float:
+        """When the newest valid STATE arrived, on the driver's clock [s]."""
+        return self._state_at_s
+
+    @property
     def board_time_us(self) -> int:
         return 0 if self._state is None else self._state.board_time_us
 
