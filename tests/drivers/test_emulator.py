@@ -284,3 +284,65 @@ def test_round_trip_latency_over_the_pty(emu: BoardEmulator) -> None:
         assert median_ms < 5.0 and math.isfinite(p99_ms)
     finally:
         d.close()
+
+
+EMULATOR_PROCESS = """
+import argparse, sys
+from app.cli import emulator_cmd
+p = argparse.ArgumentParser(); sub = p.add_subparsers()
+emulator_cmd.add_parser(sub)
+args = p.parse_args(sys.argv[1:])
+sys.exit(args.func(args))
+"""
+
+
+def test_emulator_as_a_process_prints_its_pty_and_stops_on_sigterm() -> None:
+    """``wheelsim emulator --pty --json`` in its own process (its own GIL), as in use."""
+    import json
+    import os
+    import signal
+    import subprocess
+    import sys
+
+    env = {**os.environ, "PYTHONPATH": os.getcwd()}
+    cmd = [sys.executable, "-c", EMULATOR_PROCESS, "emulator", "--pty", "--json", "--seed", "2"]
+    proc = subprocess.Popen(cmd, stdout=subprocess.PIPE, text=True, env=env)
+    try:
+        assert proc.stdout is not None
+        lines = [proc.stdout.readline() for _ in range(5)]  # the JSON object's lines
+        info = json.loads("".join(lines))
+        d = SerialRigDriver(info["path"])
+        lat = []
+        for _ in range(300):
+            t0 = time.perf_counter()
+            d.write(ONE_NM)
+            seq = d.command_seq
+            while d.read(0.0) and d.echo_seq != seq:
+                time.sleep(0)
+            lat.append(time.perf_counter() - t0)
+            time.sleep(0.0005)
+        lat.sort()
+        print(
+            f"round trip, emulator process: median {1e3 * lat[150]:.3f} ms, "
+            f"p99 {1e3 * lat[297]:.3f} ms"
+        )
+        d.close()
+        proc.send_signal(signal.SIGTERM)
+        assert proc.wait(timeout=5) == 0
+    finally:
+        if proc.poll() is None:
+            proc.kill()
+            proc.wait()
+
+
+def test_emulator_command_refuses_an_unknown_fault() -> None:
+    import argparse
+
+    from app.cli import emulator_cmd
+    from app.cli.errors import UsageError
+
+    p = argparse.ArgumentParser()
+    emulator_cmd.add_parser(p.add_subparsers())
+    args = p.parse_args(["emulator", "--fault", "gremlins"])
+    with pytest.raises(UsageError, match="unknown fault 'gremlins'"):
+        args.func(args)
