@@ -2,8 +2,9 @@
 
 Each check takes a :class:`ContractBackend`, which opens the driver under test and gives
 the check a clock and a tick (virtual for ``sim``, real time for ``serial`` against the board
-emulator), the hardware e-stop input and the true drive torque. ``test_contract.py`` runs
-every check in :data:`CHECKS` on every backend.
+emulator), the hardware e-stop input and the true drive torque. Deadlines are counted in
+ticks (loop periods), as the loop experiences them. ``test_contract.py`` runs every check
+in :data:`CHECKS` on every backend.
 """
 
 from __future__ import annotations
