@@ -9,11 +9,16 @@ corrected, plus COM offset, rolling and turning resistance):
     m v̇ − m d ω²           = F_L + F_R − m g sin θ − F_rr
     (J + m d²) ω̇ + m d v ω = (b/2)(F_R − F_L) − M_turn − m g d sin φ
 
-The fixed-step integrator splits each step into (1) the driving forces (hands, gravity),
-(2) rolling and turning resistance as a decay of |v| and |ω| that can never reverse the
-motion, and (3) the gyroscopic coupling m d ω², −m d v ω as an exact rotation of
-(√m·v, √I·ω). Step (3) conserves kinetic energy exactly, so on flat ground with no push
-the kinetic energy never grows, whatever the step size.
+The fixed-step integrator is a symmetric (Strang) splitting, second order in the step:
+a half kick of the driving forces (hands, gravity and the cross-slope moment, from the
+terrain at the current pose), half a step of rolling and turning resistance (solved
+exactly), half a step of the gyroscopic coupling m d ω², −m d v ω (an exact rotation of
+(√m·v, √I·ω)), the drift of the pose, then the same halves in reverse order, the last half
+kick with the terrain at the new pose — kept for the next step's first half kick, so each
+step samples the terrain once. Second order matters here: on a slope a chair with its COM ahead of the
+axle is unstable in yaw facing uphill (it wants to turn downhill), so first-order heading
+errors grow. The resistance steps can only shrink |v| and |ω| and the rotation conserves
+kinetic energy, so on flat ground with no push the kinetic energy never grows.
 """
 
 from __future__ import annotations
@@ -94,6 +99,26 @@ def inverse_forces(
     return common - turn, common + turn
 
 
+def tanh_decay(value: float, decrement: float, width: float) -> float:
+    """Exact solution of ẋ = −c·tanh(x/ε) after a time t, with decrement = c·t, width = ε.
+
+    ε·ln sinh(x/ε) falls linearly at rate c, so x(t) = ε·asinh(sinh(x₀/ε)·e^{−ct/ε});
+    far from zero (|x|/ε > 30, where tanh = 1 to 1e-26) it is the plain x₀ − c·t·sgn x₀,
+    evaluated without overflow.
+    """
+    if decrement <= 0.0 or value == 0.0:
+        return value
+    u = abs(value) / width
+    y = u - decrement / width
+    if u < 30.0:
+        out = width * math.asinh(math.sinh(u) * math.exp(-decrement / width))
+    elif y > 30.0:
+        out = width * y
+    else:
+        out = width * math.asinh(0.5 * math.exp(y))
+    return out if value > 0.0 else -out
+
+
 class VirtualChair:
     """Fixed-step integrator of the virtual chair; one call to :meth:`step` per tick.
 
@@ -112,6 +137,9 @@ class VirtualChair:
         # Rotation rate of (√m v, √I ω) per unit ω: the gyroscopic coupling is energy-neutral.
         self._gyro = math.sqrt(self._m) * self._d / math.sqrt(self._inertia)
         self._sqrt_ratio = math.sqrt(self._inertia / self._m)
+        self._gyro_half = 0.25 * self._gyro  # t = (g·ω·h)/2 with h = dt/2
+        self._gravity_w = self._m * G_MPS2 * self._d / self._inertia
+        self._coriolis_quarter = 0.25 * self._m * self._d / self._inertia  # ½·(m d/I)·(dt/2)
         self.x_m = 0.0
         self.y_m = 0.0
         self.heading_rad = 0.0
@@ -122,6 +150,9 @@ class VirtualChair:
         self.sin_pitch = 0.0
         self.sin_roll = 0.0
         self.rolling_resistance = 0.0
+        self._cos_pitch = 1.0
+        self._turn_factor = 1.0
+        self._sampled = False
 
     def reset(self, state: ChairState) -> None:
         self.x_m = state.x_m
@@ -131,6 +162,7 @@ class VirtualChair:
         self.yaw_rate_radps = state.yaw_rate_radps
         self.accel_mps2 = 0.0
         self.yaw_accel_radps2 = 0.0
+        self._sampled = False
 
     def state(self) -> ChairState:
         return ChairState(self.x_m, self.y_m, self.heading_rad, self.speed_mps, self.yaw_rate_radps)
@@ -139,78 +171,127 @@ class VirtualChair:
         """½ m v² + ½ (J + m d²) ω² (the COM moves at (v, dω) in the chair frame)."""
         return 0.5 * self._m * self.speed_mps**2 + 0.5 * self._inertia * self.yaw_rate_radps**2
 
+    def _sample(self) -> None:
+        """Terrain and attitude at the current pose, cached for the next half kick."""
+        cos_psi = math.cos(self.heading_rad)
+        sin_psi = math.sin(self.heading_rad)
+        gx, gy, crr, turn_factor = self.terrain.sample(self.x_m, self.y_m)
+        s = gx * cos_psi + gy * sin_psi
+        f = math.sqrt(1.0 + s * s)
+        self.sin_pitch = s / f
+        self._cos_pitch = 1.0 / f
+        self.sin_roll = (gy * cos_psi - gx * sin_psi) / (math.sqrt(1.0 + gx * gx + gy * gy) * f)
+        self.rolling_resistance = crr
+        self._turn_factor = turn_factor
+
+    def _resist(self, h_s: float, v: float, w: float) -> tuple[float, float]:
+        """Rolling and turning resistance alone over ``h_s``, solved exactly (see
+        :func:`tanh_decay`): |v| and |ω| only shrink and never change sign."""
+        decel = self.rolling_resistance * G_MPS2 * self._cos_pitch  # c_rr g cos θ
+        v = tanh_decay(v, decel * h_s, ROLL_SMOOTHING_MPS)
+        w = tanh_decay(
+            w, self._m_turn * self._turn_factor / self._inertia * h_s, TURN_SMOOTHING_RADPS
+        )
+        return v, w
+
+    def _gyro_rotate(self, h_s: float, v: float, w: float) -> tuple[float, float]:
+        """The gyroscopic coupling alone over ``h_s``: a rotation of (√m v, √I ω) by the
+        angle g·ω·h, with ω at the sub-step's midpoint (the rate itself turns as the
+        rotation proceeds, ω̇ = −(m d/I) v ω; taking it at the midpoint keeps the whole
+        splitting second order). The Cayley form (c, s) = ((1 − t²), 2t)/(1 + t²), t = angle/2, is
+        exactly orthogonal (energy-neutral) and needs no trigonometry; its angle differs
+        from g·ω·h by (g·ω·h)³/12, about 1e-13 rad per step here."""
+        t = 0.5 * self._gyro * w * (1.0 - 0.5 * self._m * self._d / self._inertia * v * h_s) * h_s
+        if t == 0.0:
+            return v, w
+        k = 1.0 / (1.0 + t * t)
+        c = (1.0 - t * t) * k
+        sn = 2.0 * t * k
+        ratio = self._sqrt_ratio  # √(I/m)
+        return c * v + sn * ratio * w, c * w - sn * v / ratio
+
     def step(self, dt_s: float, force_left_n: float, force_right_n: float) -> None:
         """Advance by ``dt_s`` with the two ground forces held constant over the step.
 
-        Hot path (once per tick live, ten times per tick in the reference): locals only.
+        Hot path (once per tick live, ten times per tick in the reference): the splitting
+        of the module docstring, written out inline — :meth:`_resist` and
+        :meth:`_gyro_rotate` are the same sub-steps as functions, and the tests check that
+        this method agrees with them.
         """
+        if not self._sampled:
+            self._sample()
+            self._sampled = True
         m = self._m
         inertia = self._inertia
-        v = self.speed_mps
-        w = self.yaw_rate_radps
+        half = 0.5 * dt_s
+        v0 = self.speed_mps
+        w0 = self.yaw_rate_radps
+        drive_v = (force_left_n + force_right_n) / m
+        drive_w = self._half_b * (force_right_n - force_left_n) / inertia
+        gravity_w = self._gravity_w
+        # K/2: first half kick with the terrain at the current pose.
+        v = v0 + half * (drive_v - G_MPS2 * self.sin_pitch)
+        w = w0 + half * (drive_w - gravity_w * self.sin_roll)
+        # R/2: resistance (fast path far from zero, where tanh = 1).
+        dec_v = self.rolling_resistance * G_MPS2 * self._cos_pitch * half
+        dec_w = self._m_turn * self._turn_factor / inertia * half
+        eps_v = ROLL_SMOOTHING_MPS
+        eps_w = TURN_SMOOTHING_RADPS
+        if v > 30.0 * eps_v + dec_v:
+            v -= dec_v
+        elif v < -30.0 * eps_v - dec_v:
+            v += dec_v
+        else:
+            v = tanh_decay(v, dec_v, eps_v)
+        if w > 30.0 * eps_w + dec_w:
+            w -= dec_w
+        elif w < -30.0 * eps_w - dec_w:
+            w += dec_w
+        else:
+            w = tanh_decay(w, dec_w, eps_w)
+        # G/2: gyroscopic coupling (Cayley rotation of (√m v, √I ω)).
+        ratio = self._sqrt_ratio
+        # Rotation rate taken at the sub-step's midpoint (ω̇ = −(m d/I) v ω): second order.
+        t = self._gyro_half * w * (1.0 - self._coriolis_quarter * v * dt_s) * dt_s
+        if t != 0.0:
+            k = 1.0 / (1.0 + t * t)
+            c = (1.0 - t * t) * k
+            sn = 2.0 * t * k
+            v, w = c * v + sn * ratio * w, c * w - sn * v / ratio
+        # D: drift of the pose along an arc at the mid-step (v, ω).
         psi = self.heading_rad
-        x = self.x_m
-        y = self.y_m
-        cos_psi = math.cos(psi)
-        sin_psi = math.sin(psi)
-        gx, gy, crr, turn_factor = self.terrain.sample(x, y)
-        s = gx * cos_psi + gy * sin_psi
-        f = math.sqrt(1.0 + s * s)
-        sin_pitch = s / f
-        sin_roll = (gy * cos_psi - gx * sin_psi) / (math.sqrt(1.0 + gx * gx + gy * gy) * f)
-
-        # (1) driving forces: hands and gravity.
-        v1 = v + dt_s * ((force_left_n + force_right_n) / m - G_MPS2 * sin_pitch)
-        w1 = (
-            w
-            + dt_s
-            * (self._half_b * (force_right_n - force_left_n) - m * G_MPS2 * self._d * sin_roll)
-            / inertia
-        )
-
-        # (2) resistance as F(v) = k(v)·v with k ≥ 0: an explicit step while dt·k/m ≤ 1
-        # (exact steady states), implicit beyond (a stiff scrub moment): |v| only shrinks.
-        roll_n = crr * m * G_MPS2 / f  # c_rr m g cos θ
-        if v1 == 0.0:
-            r_v = dt_s / m * roll_n / ROLL_SMOOTHING_MPS
+        psi_mid = psi + half * w
+        self.x_m += dt_s * v * math.cos(psi_mid)
+        self.y_m += dt_s * v * math.sin(psi_mid)
+        self.heading_rad = psi + dt_s * w
+        # G/2, R/2 again, in reverse order.
+        # Rotation rate taken at the sub-step's midpoint (ω̇ = −(m d/I) v ω): second order.
+        t = self._gyro_half * w * (1.0 - self._coriolis_quarter * v * dt_s) * dt_s
+        if t != 0.0:
+            k = 1.0 / (1.0 + t * t)
+            c = (1.0 - t * t) * k
+            sn = 2.0 * t * k
+            v, w = c * v + sn * ratio * w, c * w - sn * v / ratio
+        if v > 30.0 * eps_v + dec_v:
+            v -= dec_v
+        elif v < -30.0 * eps_v - dec_v:
+            v += dec_v
         else:
-            r_v = dt_s / m * roll_n * math.tanh(v1 / ROLL_SMOOTHING_MPS) / v1
-        v2 = v1 * (1.0 - r_v) if r_v <= 1.0 else v1 / (1.0 + r_v)
-        turn_nm = self._m_turn * turn_factor
-        if w1 == 0.0:
-            r_w = dt_s / inertia * turn_nm / TURN_SMOOTHING_RADPS
+            v = tanh_decay(v, dec_v, eps_v)
+        if w > 30.0 * eps_w + dec_w:
+            w -= dec_w
+        elif w < -30.0 * eps_w - dec_w:
+            w += dec_w
         else:
-            r_w = dt_s / inertia * turn_nm * math.tanh(w1 / TURN_SMOOTHING_RADPS) / w1
-        w2 = w1 * (1.0 - r_w) if r_w <= 1.0 else w1 / (1.0 + r_w)
-
-        # (3) gyroscopic coupling, exact rotation of (√m v, √I ω) by angle g·ω·dt.
-        gyro = self._gyro
-        if gyro != 0.0 and w2 != 0.0:
-            angle = gyro * w2 * dt_s
-            c = math.cos(angle)
-            sn = math.sin(angle)
-            ratio = self._sqrt_ratio  # √(I/m)
-            v3 = c * v2 + sn * ratio * w2
-            w3 = c * w2 - sn * v2 / ratio
-        else:
-            v3 = v2
-            w3 = w2
-
-        # Pose with the mid-step velocity and heading (second order in the kinematics);
-        # cos/sin of the mid heading to first order in its small increment δ.
-        d_psi = dt_s * 0.5 * (w + w3)
-        half = 0.5 * d_psi
-        step_m = dt_s * 0.5 * (v + v3)
-        self.x_m = x + step_m * (cos_psi - half * sin_psi)
-        self.y_m = y + step_m * (sin_psi + half * cos_psi)
-        self.heading_rad = psi + d_psi
-        self.accel_mps2 = (v3 - v) / dt_s
-        self.yaw_accel_radps2 = (w3 - w) / dt_s
-        self.speed_mps = v3
-        self.yaw_rate_radps = w3
-        self.sin_pitch = sin_pitch
-        self.sin_roll = sin_roll
-        self.rolling_resistance = crr
+            w = tanh_decay(w, dec_w, eps_w)
+        # K/2: second half kick with the terrain at the new pose (kept for the next step).
+        self._sample()
+        v += half * (drive_v - G_MPS2 * self.sin_pitch)
+        w += half * (drive_w - gravity_w * self.sin_roll)
+        self.accel_mps2 = (v - v0) / dt_s
+        self.yaw_accel_radps2 = (w - w0) / dt_s
+        self.speed_mps = v
+        self.yaw_rate_radps = w
 
     def wheel_speeds_mps(self) -> tuple[float, float]:
         half = self._half_b * self.yaw_rate_radps

@@ -12,14 +12,21 @@ import argparse
 import sys
 from collections.abc import Sequence
 
-from app.cli import bench_cmd, calibrate_cmd, catalog_cmd, reproduce_cmd, simulate_cmd
+from app.cli import (
+    bench_cmd,
+    calibrate_cmd,
+    catalog_cmd,
+    emulator_cmd,
+    reproduce_cmd,
+    simulate_cmd,
+)
 from app.cli.errors import EXIT_USAGE, UsageError
 from engine.calibration import CalibrationError
 from engine.params import ParamError
 from engine.rider_profile import RiderError
 from engine.scenario_parse import ScenarioError
 
-COMMANDS = (simulate_cmd, calibrate_cmd, catalog_cmd, bench_cmd, reproduce_cmd)
+COMMANDS = (simulate_cmd, calibrate_cmd, catalog_cmd, bench_cmd, reproduce_cmd, emulator_cmd)
 
 
 class _Parser(argparse.ArgumentParser):

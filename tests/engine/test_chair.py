@@ -15,6 +15,7 @@ from engine.chair import (
     body_rates,
     continuous_derivatives,
     inverse_forces,
+    tanh_decay,
     wheel_speeds,
 )
 from engine.params import G_MPS2, ChairParams
@@ -191,3 +192,79 @@ def test_integrator_stays_finite(f_l: float, f_r: float, gx: float, gy: float) -
         chair.step(DT, f_l, f_r)
     for value in (chair.x_m, chair.y_m, chair.heading_rad, chair.speed_mps, chair.yaw_rate_radps):
         assert math.isfinite(value)
+
+
+def test_tanh_decay_is_the_exact_solution() -> None:
+    # ẋ = −c tanh(x/ε) integrated finely by RK4 against the closed form.
+    c, eps = 0.3, 0.01
+    for x0 in (0.5, 0.02, -0.005, 3.0):
+        x = x0
+        h = 1e-5
+        for _ in range(20_000):  # 0.2 s
+            k1 = -c * math.tanh(x / eps)
+            k2 = -c * math.tanh((x + 0.5 * h * k1) / eps)
+            k3 = -c * math.tanh((x + 0.5 * h * k2) / eps)
+            k4 = -c * math.tanh((x + h * k3) / eps)
+            x += h * (k1 + 2 * k2 + 2 * k3 + k4) / 6
+        assert tanh_decay(x0, c * 0.2, eps) == pytest.approx(x, abs=1e-9)
+    # Never changes sign, whatever the decrement.
+    assert 0.0 <= tanh_decay(0.01, 100.0, 0.01) < 1e-12
+
+
+def test_step_is_the_documented_splitting() -> None:
+    # K/2 R/2 G/2 D G/2 R/2 K/2 composed from the sub-step methods equals step().
+    chair_p = ChairParams()
+    terrain = Plane(0.02, -0.03, 0.02)
+    a = VirtualChair(chair_p, terrain)
+    b = VirtualChair(chair_p, terrain)
+    start = ChairState(1.0, 2.0, 0.4, 0.9, 0.25)
+    a.reset(start)
+    b.reset(start)
+    dt, f_l, f_r = 1e-3, 30.0, 45.0
+    a.step(dt, f_l, f_r)
+    b._sample()
+    m, inertia = chair_p.mass_kg, chair_p.turning_inertia_kgm2
+    drive_v = (f_l + f_r) / m
+    drive_w = 0.5 * chair_p.track_width_m * (f_r - f_l) / inertia
+    g_w = m * G_MPS2 * chair_p.com_offset_m / inertia
+    v = 0.9 + dt / 2 * (drive_v - G_MPS2 * b.sin_pitch)
+    w = 0.25 + dt / 2 * (drive_w - g_w * b.sin_roll)
+    v, w = b._resist(dt / 2, v, w)
+    v, w = b._gyro_rotate(dt / 2, v, w)
+    psi_mid = 0.4 + dt / 2 * w
+    x = 1.0 + dt * v * math.cos(psi_mid)
+    y = 2.0 + dt * v * math.sin(psi_mid)
+    b.x_m, b.y_m, b.heading_rad = x, y, 0.4 + dt * w
+    v, w = b._gyro_rotate(dt / 2, v, w)
+    v, w = b._resist(dt / 2, v, w)
+    b._sample()
+    v += dt / 2 * (drive_v - G_MPS2 * b.sin_pitch)
+    w += dt / 2 * (drive_w - g_w * b.sin_roll)
+    assert (a.x_m, a.y_m, a.heading_rad) == pytest.approx((x, y, b.heading_rad), rel=1e-12)
+    assert a.speed_mps == pytest.approx(v, rel=1e-12)
+    assert a.yaw_rate_radps == pytest.approx(w, rel=1e-12)
+
+
+@pytest.mark.parametrize(
+    ("slope", "crr"),
+    [(0.0, 0.015), (0.08, 0.0)],  # resistance and turning on flat; slopes and cross-slopes
+)
+def test_integrator_is_second_order(slope: float, crr: float) -> None:
+    # Halving the step divides the error by about four (first order would be two).
+    # (With both slopes and rolling resistance, c_rr·cos θ is held over a step: a
+    # first-order term, but of order 1e-6 m over 4 s.)
+    class Bumpy:
+        def sample(self, x_m: float, y_m: float) -> tuple[float, float, float, float]:
+            return slope * math.sin(0.7 * x_m), slope / 4 * math.cos(0.5 * y_m), crr, 1.0
+
+    def final(dt: float) -> tuple[float, float]:
+        chair = VirtualChair(ChairParams(), Bumpy())
+        chair.reset(ChairState(speed_mps=1.0, yaw_rate_radps=0.3))
+        for _ in range(round(4.0 / dt)):
+            chair.step(dt, 20.0, 26.0)
+        return chair.x_m, chair.y_m
+
+    fine = final(1e-4)
+    e1 = math.dist(final(4e-3), fine)
+    e2 = math.dist(final(2e-3), fine)
+    assert 3.5 < e1 / e2 < 4.5
