@@ -15,10 +15,11 @@ terrain at the current pose), half a step of rolling and turning resistance (sol
 exactly), half a step of the gyroscopic coupling m d ω², −m d v ω (an exact rotation of
 (√m·v, √I·ω)), the drift of the pose, then the same halves in reverse order, the last half
 kick with the terrain at the new pose — kept for the next step's first half kick, so each
-
-
-errors grow. The resistance steps can only shrink |v| and |ω| and the rotation conserves
-kinetic energy, so on flat ground with no push the kinetic energy never grows.
+step samples the terrain once. Second order matters here: on a slope a chair with its
+COM ahead of the axle is unstable in yaw facing uphill (it wants to turn downhill), so
+first-order heading errors grow. The resistance steps can only shrink |v| and |ω| and
+the rotation conserves kinetic energy, so on flat ground with no push the kinetic energy
+never grows.
 """
 
 from __future__ import annotations
