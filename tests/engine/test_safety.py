@@ -267,10 +267,11 @@ def test_estop_input_acts_on_the_same_tick_from_any_state() -> None:
     h = Harness()
     h.rig.limit_flags = 1
     h.step()
-    assert h.sup.state is SessionState.FAULT
+    assert code(h) is FaultCode.LIMIT_SWITCH
     h.rig.estop = True
     h.step()
-    assert h.sup.state is SessionState.ESTOP  # the e-stop overrides a latched fault
+    assert code(h) is FaultCode.ESTOP_INPUT  # the e-stop overrides a latched fault
+    assert str(h.sup.state) == "estop"
 
 
 def test_app_heartbeat_lost_stops_under_control_and_never_resumes() -> None:

@@ -312,7 +312,7 @@ def test_platform_holds_then_levels_at_the_configured_rate() -> None:
     assert h.cmd("stop")
     rate = LIMITS.level_rate_mps
     assert rate == pytest.approx(0.457 * math.radians(1.0))
-    prev = (0.100, 0.052)
+    prev: tuple[float, ...] = (0.100, 0.052)
     levelling_started = None
     for k in range(5000):
         out = h.step()
