@@ -17,16 +17,26 @@ from app.cli import (
     calibrate_cmd,
     catalog_cmd,
     emulator_cmd,
+    engine_cmd,
     reproduce_cmd,
     simulate_cmd,
 )
 from app.cli.errors import EXIT_USAGE, UsageError
+from app.engine_host import EngineError
 from engine.calibration import CalibrationError
 from engine.params import ParamError
 from engine.rider_profile import RiderError
 from engine.scenario_parse import ScenarioError
 
-COMMANDS = (simulate_cmd, calibrate_cmd, catalog_cmd, bench_cmd, reproduce_cmd, emulator_cmd)
+COMMANDS = (
+    simulate_cmd,
+    calibrate_cmd,
+    catalog_cmd,
+    bench_cmd,
+    reproduce_cmd,
+    emulator_cmd,
+    engine_cmd,
+)
 
 
 class _Parser(argparse.ArgumentParser):
@@ -52,7 +62,14 @@ def main(argv: Sequence[str] | None = None) -> int:
     try:
         code: int = args.func(args)
         return code
-    except (UsageError, ParamError, ScenarioError, RiderError, CalibrationError) as exc:
+    except (
+        UsageError,
+        ParamError,
+        ScenarioError,
+        RiderError,
+        CalibrationError,
+        EngineError,
+    ) as exc:
         sys.stderr.write(f"wheelsim {args.command}: {exc}\n")
         return EXIT_USAGE
     except KeyboardInterrupt:

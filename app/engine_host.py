@@ -1,0 +1,218 @@
+"""Start, talk to and stop the real-time engine process.
+
+The app (or ``wheelsim engine`` standalone) creates the shared block, spawns the loop
+process with the ``spawn`` start method (a clean interpreter: no inherited threads or
+event loops), and then only reads telemetry/status and queues commands through the block.
+The child builds the driver, the session and the supervisor, asks for real-time
+scheduling, runs :class:`engine.live.loop.LiveLoop`, and reports its final figures on a
+pipe when it exits. If the child dies, the board's watchdog (or the sim's absence of
+commands) leaves the motors unpowered; the app sees the dead process and marks the session
+interrupted.
+"""
+
+from __future__ import annotations
+
+import contextlib
+import json
+import multiprocessing as mp
+import time
+from dataclasses import asdict, dataclass, field
+from multiprocessing.connection import Connection
+from pathlib import Path
+from typing import Any
+
+from engine.live.channel import Channel, EngineStatus, Reply
+
+
+@dataclass(frozen=True)
+class SessionSpec:
+    """The scenario, rider and parameter overrides of a session (JSON-friendly)."""
+
+    scenario: str = "mixed_course"
+    rider: str | None = "steady"
+    overrides: dict[str, str] = field(default_factory=dict)
+    seed: int = 0
+
+
+@dataclass(frozen=True)
+class EngineConfig:
+    rig: str = "sim"
+    port: str | None = None
+    rate_hz: float = 1000.0
+    rt_priority: int = 80
+    cpu: int | None = None
+    telemetry_slots: int = 65536
+    session: SessionSpec = field(default_factory=SessionSpec)
+    max_seconds: float | None = None
+
+
+def build_session(spec: SessionSpec, rate_hz: float) -> Any:
+    """Load scenario, rider and parameters; raises ValueError subclasses on bad input."""
+    from engine.live.loop import LoopSession
+    from engine.params import SimParams, with_overrides
+    from engine.rider import VirtualRider
+    from engine.rider_profile import load_rider
+    from engine.scenario import load_scenario
+
+    params = with_overrides(SimParams(), {**spec.overrides, "control.rate_hz": repr(rate_hz)})
+    scenario = load_scenario(spec.scenario)
+    rider = None
+    if spec.rider:
+        rider = VirtualRider(load_rider(spec.rider), scenario.route_xy_m, spec.seed)
+    return LoopSession(params=params, scenario=scenario, rider=rider)
+
+
+def _open_rig(cfg: EngineConfig, session: Any) -> Any:
+    from app.simulation import sim_rig_config
+    from drivers import open_driver
+
+    if cfg.rig == "sim":
+        return open_driver("sim", config=sim_rig_config(session.params, cfg.session.seed))
+    if cfg.rig == "serial":
+        if not cfg.port:
+            raise ValueError("the serial rig needs --port URL")
+        return open_driver("serial", url=cfg.port)
+    raise ValueError(f"unknown rig {cfg.rig!r}: sim or serial")
+
+
+def engine_main(cfg: EngineConfig, shm_name: str, conn: Connection) -> None:
+    """Entry point of the loop process."""
+    from engine.live.loop import LiveLoop, make_supervisor
+    from engine.live.rtsched import enter_realtime, leave_realtime
+
+    channel = Channel.attach(shm_name)
+    driver = None
+    try:
+        session = build_session(cfg.session, cfg.rate_hz)
+        driver = _open_rig(cfg, session)
+        actuators = len(driver.read(0.0).actuator_positions_m)
+        supervisor = make_supervisor(session.params, 1.0 / cfg.rate_hz, actuators)
+
+        def on_load(text: str) -> Any:
+            spec = SessionSpec(**json.loads(Path(text).read_text()))
+            return build_session(spec, cfg.rate_hz)
+
+        loop = LiveLoop(driver, session, supervisor, channel, cfg.rate_hz, on_load=on_load)
+        rt = enter_realtime(cfg.rt_priority, cfg.cpu)
+        loop.rt_fifo = rt.sched_fifo
+        loop.rt_locked = rt.memory_locked
+        conn.send({"ready": True, "rt": rt.to_dict()})
+        report = loop.run(cfg.max_seconds)
+        leave_realtime()
+        conn.send({"done": True, "report": asdict(report), "rt": rt.to_dict()})
+    except Exception as exc:  # reported to the parent, which shows it as one line
+        conn.send({"error": f"{exc.__class__.__name__}: {exc}"})
+    finally:
+        if driver is not None:
+            driver.safe_stop()
+            driver.close()
+        channel.close()
+        conn.close()
+
+
+class EngineError(RuntimeError):
+    """The engine process could not start, or died."""
+
+
+class EngineHandle:
+    """The app's side of the engine process."""
+
+    def __init__(self, cfg: EngineConfig) -> None:
+        self.cfg = cfg
+        self.channel = Channel.create(cfg.telemetry_slots)
+        ctx = mp.get_context("spawn")
+        self._conn, child_conn = ctx.Pipe()
+        self.process = ctx.Process(
+            target=engine_main, args=(cfg, self.channel.name, child_conn), daemon=True
+        )
+        self.rt: dict[str, Any] = {}
+        self.final: dict[str, Any] = {}
+
+    def start(self, timeout_s: float = 30.0) -> EngineHandle:
+        self.process.start()
+        if not self._conn.poll(timeout_s):
+            self.kill()
+            raise EngineError("the engine process did not report ready in time")
+        try:
+            msg = self._conn.recv()
+        except EOFError:
+            self.kill()
+            raise EngineError("the engine process died while starting") from None
+        if "error" in msg:
+            self.process.join(5.0)
+            self.channel.close()
+            raise EngineError(msg["error"])
+        self.rt = msg["rt"]
+        self.channel.beat()
+        return self
+
+    @property
+    def alive(self) -> bool:
+        return self.process.is_alive()
+
+    def beat(self) -> None:
+        self.channel.beat()
+
+    def command(
+        self,
+        name: str,
+        args: tuple[float, ...] = (),
+        text: str = "",
+        authorised: bool = False,
+        timeout_s: float = 1.0,
+    ) -> Reply:
+        """Send a command and wait for the engine's answer (it answers within a tick)."""
+        seq = self.channel.send_command(name, args, text, authorised)
+        deadline = time.monotonic() + timeout_s
+        while time.monotonic() < deadline:
+            for reply in self.channel.replies():
+                if reply.seq == seq:
+                    return reply
+            if not self.alive:
+                raise EngineError(f"the engine process is not running: {self.exit_reason()}")
+            time.sleep(0.0005)
+        raise EngineError(f"no answer to {name!r} within {timeout_s:g} s")
+
+    def exit_reason(self) -> str:
+        """Why the process ended, from its last message (or its exit code)."""
+        while self._conn.poll(0):
+            try:
+                self.final = self._conn.recv()
+            except EOFError:
+                break
+        if "error" in self.final:
+            return str(self.final["error"])
+        return f"exit code {self.process.exitcode}"
+
+    def status(self) -> EngineStatus:
+        return self.channel.status()
+
+    def stop(self, timeout_s: float = 10.0) -> dict[str, Any]:
+        """Shut the loop down (motors safe), join the process, free the block."""
+        if self.alive:
+            with contextlib.suppress(ValueError):
+                self.channel.send_command("shutdown")
+            if self._conn.poll(timeout_s):
+                msg = self._conn.recv()
+                self.final = msg
+            self.process.join(timeout_s)
+        self.kill()
+        return self.final
+
+    def wait_done(self, timeout_s: float) -> dict[str, Any]:
+        """Wait for a run with ``max_seconds`` to finish by itself."""
+        if self._conn.poll(timeout_s):
+            self.final = self._conn.recv()
+        self.process.join(5.0)
+        self.kill()
+        return self.final
+
+    def kill(self) -> None:
+        if self.process.is_alive():
+            self.process.terminate()
+            self.process.join(5.0)
+        if self.process.is_alive():
+            self.process.kill()
+            self.process.join(5.0)
+        with contextlib.suppress(FileNotFoundError, ValueError, TypeError):
+            self.channel.close()

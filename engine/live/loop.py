@@ -1,0 +1,353 @@
+"""The live control loop: one tick every period, against absolute deadlines.
+
+Each tick, in this order (ros2_control's read → update → write, with the measured time):
+read the driver → commands from the app → estimate + virtual chair + haptics (only while
+running) → supervisor clamps or replaces the command → write the driver → the virtual
+rider's hands (sim rig) → one telemetry sample into the shared ring. Nothing in a tick
+does I/O but the driver and the shared block, designs gains or allocates more than a few
+small tuples; session set-up (scenario, gains, calibration) happens in :meth:`load` and
+in the homing state, never in a running tick.
+"""
+
+from __future__ import annotations
+
+import math
+import time
+from collections.abc import Callable
+from dataclasses import dataclass, field
+
+from drivers.base import HandTorqueInput, RigDriver, RigSensors, motor_command
+from engine.calibration import CalibrationError, run_calibration
+from engine.chair import ChairState
+from engine.haptics import HapticRenderer
+from engine.live.channel import Channel, EngineStatus
+from engine.live.rtsched import JitterStats, sleep_until_ns
+from engine.observer import RimModel
+from engine.params import SimParams
+from engine.rider import VirtualRider
+from engine.safety_limits import FaultCode, SafetyLimits
+from engine.scenario import Scenario
+from engine.supervisor import Supervisor
+
+STATE_CODES: dict[str, int] = {
+    name: i
+    for i, name in enumerate(
+        ("idle", "homing", "ready", "running", "paused", "finished", "fault", "estop")
+    )
+}
+FAULT_CODES: dict[str, int] = {code.value: i + 1 for i, code in enumerate(FaultCode)}
+"""Telemetry carries the fault as a number: 0 none, else 1 + its index in FaultCode."""
+HAND_COMMAND_MAX_S = 0.5
+"""A keyboard push holds for at most this long: a lost key-up cannot keep a motor going."""
+HAND_COMMAND_MAX_NM = 60.0
+
+
+def make_supervisor(params: SimParams, dt_s: float, actuator_count: int) -> Supervisor:
+    """The supervisor for this rig: torque limits from the rig parameters; the platform's
+    level position at mid-stroke until the platform issue computes it from kinematics."""
+    limits = SafetyLimits(
+        torque_soft_limit_nm=params.rig.motor_torque_limit_nm,
+        torque_hard_limit_nm=1.25 * params.rig.motor_torque_limit_nm,
+    )
+    level = (0.5 * limits.actuator_stroke_m,) * actuator_count
+    return Supervisor(limits, level, dt_s, params.rig.encoder_step_m)
+
+
+@dataclass
+class LoopSession:
+    """What one patient session needs, built outside the loop (gains designed here)."""
+
+    params: SimParams
+    scenario: Scenario
+    rider: VirtualRider | None = None
+    renderer: HapticRenderer | None = None
+    calibration: dict[str, object] = field(default_factory=dict)
+
+
+@dataclass
+class LoopReport:
+    ticks: int
+    missed: int
+    jitter_us: dict[str, float | int]
+    overruns_max_run: int
+    commands: int
+    rejected: int
+
+
+class LiveLoop:
+    """Runs the session's ticks until shut down; owns time and nothing else."""
+
+    def __init__(
+        self,
+        driver: RigDriver,
+        session: LoopSession,
+        supervisor: Supervisor,
+        channel: Channel,
+        rate_hz: float,
+        on_load: Callable[[str], LoopSession] | None = None,
+    ) -> None:
+        self.driver = driver
+        self.human: HandTorqueInput | None = driver if isinstance(driver, HandTorqueInput) else None
+        self.session = session
+        self.supervisor = supervisor
+        self.channel = channel
+        self.period_ns = round(1e9 / rate_hz)
+        self.dt_s = self.period_ns * 1e-9
+        self.on_load = on_load
+        self.stats = JitterStats(self.period_ns)
+        self.running = True
+        self.commands = 0
+        self.rejected = 0
+        self._hand = (0.0, 0.0)
+        self._hand_until_s = -1.0
+        self._overrun = False
+        self._t0_ns = 0
+        self._last_state = ""
+        self._speed = (0.0, 0.0)
+        self.rt_fifo = False
+        self.rt_locked = False
+        self.calibration_error = ""
+        self._phys_t_s = 0.0
+
+    # -- commands ------------------------------------------------------------------------
+    def _handle_commands(self, t_s: float) -> str:
+        """Apply every pending command; returns a non-empty reason if motion must abort."""
+        abort = ""
+        while True:
+            cmd = self.channel.poll_command()
+            if cmd is None:
+                return abort
+            seq, name, authorised, args, text = cmd
+            self.commands += 1
+            state_code = STATE_CODES.get(self.supervisor.state, -1)
+            if name == "shutdown":
+                self.running = False
+                self.supervisor.handle("stop", t_s)
+                self.channel.reply(seq, True, state_code, "shutting down")
+                abort = "shutdown"
+                continue
+            if name == "hand":
+                ok, reason = self._hand_command(t_s, args)
+            elif name == "load":
+                ok, reason = self._load(text)
+            elif name == "invalid":
+                ok, reason = False, "malformed command slot"
+            else:
+                result = self.supervisor.handle(name, t_s, authorised=authorised)
+                ok, reason = result.accepted, result.reason
+                if ok and name in ("estop", "stop"):
+                    abort = name
+            if not ok:
+                self.rejected += 1
+            self.channel.reply(seq, ok, STATE_CODES.get(self.supervisor.state, -1), reason)
+
+    def _hand_command(self, t_s: float, args: tuple[float, ...]) -> tuple[bool, str]:
+        if self.human is None:
+            return False, "hand: this rig has no simulated hands (a real patient is on it)"
+        left, right, hold = args[0], args[1], args[2]
+        if not all(math.isfinite(v) for v in (left, right, hold)):
+            return False, "hand: non-finite torque or duration"
+        if abs(left) > HAND_COMMAND_MAX_NM or abs(right) > HAND_COMMAND_MAX_NM:
+            return False, f"hand: torque beyond ±{HAND_COMMAND_MAX_NM:g} N·m"
+        self._hand = (left, right)
+        self._hand_until_s = t_s + min(max(hold, 0.0), HAND_COMMAND_MAX_S)
+        return True, "ok"
+
+    def _load(self, text: str) -> tuple[bool, str]:
+        if self.supervisor.state not in ("idle", "finished"):
+            return False, f"load rejected: state is {self.supervisor.state}, allowed from idle"
+        if self.on_load is None:
+            return False, "load: not supported by this engine"
+        try:
+            self.session = self.on_load(text)
+        except (ValueError, OSError) as exc:
+            return False, f"load failed: {exc}"
+        return True, "loaded"
+
+    # -- homing: calibration of the rollers ------------------------------------------------
+    def _home(self) -> None:
+        session = self.session
+        t0 = self._t0_ns
+
+        def clock() -> float:
+            return (time.monotonic_ns() - t0) * 1e-9
+
+        def abort() -> str:
+            return self._handle_commands(clock())
+
+        try:
+            cal = run_calibration(
+                self.driver,
+                session.params.rig,
+                session.params.chair.wheel_radius_m,
+                rate_hz=1e9 / self.period_ns,
+                clock=clock,
+                abort=abort,
+            )
+        except CalibrationError as exc:
+            # Back to idle with the reason in the events: the motors are already at zero
+            # (the sweep's safe_stop) and nothing has moved the platform.
+            self.supervisor.handle("stop", clock())
+            self.supervisor.events.append((clock(), "fault", f"calibration: {exc}"))
+            self.calibration_error = str(exc)
+            return
+        left = RimModel(cal.left.mass_kg, cal.left.coulomb_n, cal.left.viscous_nspm)
+        right = RimModel(cal.right.mass_kg, cal.right.coulomb_n, cal.right.viscous_nspm)
+        session.renderer = HapticRenderer(session.params, session.scenario.terrain, left, right)
+        session.calibration = cal.to_dict()
+        self.supervisor.handle("homed", clock())
+        # The sweep ran its own deadlines and clock: resume ours from now.
+        self._deadline_ns = time.monotonic_ns() + self.period_ns
+        self._phys_t_s = clock()
+        self.stats._last_ns = 0
+
+    # -- the loop ------------------------------------------------------------------------
+    def run(self, max_seconds: float | None = None) -> LoopReport:
+        period = self.period_ns
+        self._t0_ns = time.monotonic_ns()
+        self._deadline_ns = self._t0_ns + period
+        end_ns = None if max_seconds is None else self._t0_ns + int(max_seconds * 1e9)
+        stats = self.stats
+        overrun_run = 0
+        max_run = 0
+        tick = 0
+        while self.running:
+            now = sleep_until_ns(self._deadline_ns)
+            stats.record(now)
+            # The tick acts on its own slot of the tick clock (one nominal period after the
+            # last), not on when the OS woke us: the renderer integrates with the nominal
+            # period and a simulated rig advances by exactly it, so a late wake-up costs
+            # timing (counted below) but never skews the physics.
+            self._phys_t_s += self.dt_s
+            self._tick(self._phys_t_s, now)
+            tick += 1
+            self._deadline_ns += period
+            after = time.monotonic_ns()
+            if after > self._deadline_ns:
+                stats.missed += 1
+                overrun_run += 1
+                max_run = max(max_run, overrun_run)
+                self._overrun = True
+                # Never try to catch up with a burst of late ticks: skip to the next slot.
+                if after > self._deadline_ns + period:
+                    missed = (after - self._deadline_ns) // period
+                    self._deadline_ns += missed * period
+            else:
+                overrun_run = 0
+                self._overrun = False
+            if tick % 10 == 0:
+                self._publish_status(tick, self._phys_t_s)
+            if end_ns is not None and now >= end_ns:
+                break
+        self.driver.safe_stop()
+        self._publish_status(tick, (time.monotonic_ns() - self._t0_ns) * 1e-9)
+        return LoopReport(
+            tick, stats.missed, stats.summary(), max_run, self.commands, self.rejected
+        )
+
+    def _tick(self, t_s: float, now_ns: int) -> None:
+        driver = self.driver
+        sup = self.supervisor
+        sensors = driver.read(t_s)
+        self._handle_commands(t_s)
+        state = sup.state
+        if state == "homing" and self.session.renderer is None:
+            self._home()
+            return
+        renderer = self.session.renderer
+        self._last_state = state
+        if state == "running" and renderer is not None:
+            if sup.needs_resync:
+                self._resync(renderer, sensors)
+            proposed = renderer.update(sensors)
+            speed_l = renderer.obs_left.speed_mps
+            speed_r = renderer.obs_right.speed_mps
+            chair = renderer.chair
+        else:
+            proposed = motor_command(0.0, 0.0)
+            speed_l, speed_r = self._speed
+            chair = None
+        hb_counter, hb_ns = self.channel.app_heartbeat()
+        hb_age = (now_ns - hb_ns) * 1e-9 if hb_counter > 0 else 0.0
+        pitch = math.asin(chair.sin_pitch) if chair is not None else 0.0
+        roll = math.asin(chair.sin_roll) if chair is not None else 0.0
+        final = sup.tick(t_s, sensors, proposed, speed_l, speed_r, 0.0, 0.0, self._overrun, hb_age)
+        driver.write(final)
+        hand_l, hand_r = self._hands(t_s, chair, sensors)
+        exec_us = (time.monotonic_ns() - now_ns) * 1e-3
+        lateness_us = (now_ns - self._deadline_ns) * 1e-3
+        self.channel.write_telemetry(
+            (
+                t_s,
+                chair.x_m if chair is not None else 0.0,
+                chair.y_m if chair is not None else 0.0,
+                chair.heading_rad if chair is not None else 0.0,
+                pitch,
+                roll,
+                speed_l,
+                speed_r,
+                renderer.target_left_mps if renderer is not None else 0.0,
+                renderer.target_right_mps if renderer is not None else 0.0,
+                final[0],
+                final[1],
+                renderer.obs_left.hand_force_n if renderer is not None else 0.0,
+                renderer.obs_right.hand_force_n if renderer is not None else 0.0,
+                hand_l,
+                hand_r,
+                float(STATE_CODES.get(sup.state, -1)),
+                float(self.fault_number()),
+                0.0,
+                0.0,
+                lateness_us,
+                exec_us,
+            )
+        )
+
+    def _hands(self, t_s: float, chair: object, sensors: RigSensors) -> tuple[float, float]:
+        """The simulated person's hand-rim torques for the next period (sim rig only)."""
+        human = self.human
+        if human is None:
+            return 0.0, 0.0
+        left = right = 0.0
+        rider = self.session.rider
+        renderer = self.session.renderer
+        if rider is not None and renderer is not None and self.supervisor.state == "running":
+            c = renderer.chair
+            speeds = getattr(self.driver, "wheel_speed_mps", (c.speed_mps, c.speed_mps))
+            left, right = rider.torque_nm(
+                t_s, c.x_m, c.y_m, c.heading_rad, speeds[0], speeds[1], c.sin_pitch
+            )
+        if t_s < self._hand_until_s:
+            left += self._hand[0]
+            right += self._hand[1]
+        human.apply_hand_torque_nm(left, right)
+        return left, right
+
+    def _resync(self, renderer: HapticRenderer, sensors: RigSensors) -> None:
+        c = renderer.chair
+        renderer.reset(ChairState(c.x_m, c.y_m, c.heading_rad), sensors)
+        self.supervisor.acknowledge_resync()
+
+    def fault_number(self) -> int:
+        fault = self.supervisor.fault
+        return 0 if fault is None else FAULT_CODES.get(str(fault.code), -1)
+
+    def _publish_status(self, tick: int, t_s: float) -> None:
+        s = self.stats
+        self.channel.write_status(
+            EngineStatus(
+                tick=tick,
+                t_s=t_s,
+                state=STATE_CODES.get(self.supervisor.state, -1),
+                fault=self.fault_number(),
+                sched_fifo=self.rt_fifo,
+                memory_locked=self.rt_locked,
+                missed=s.missed,
+                # Percentiles scan the histogram: too slow for a tick. The app computes
+                # them from the per-tick lateness in the telemetry instead.
+                jitter_p99_us=0.0,
+                jitter_p999_us=0.0,
+                jitter_max_us=s.max_us,
+                heartbeat_ns=time.monotonic_ns(),
+            )
+        )
