@@ -6,7 +6,10 @@ Two schemes share the observer, the virtual chair and the speed controllers:
   and the commanded motor force (:mod:`engine.observer`), integrated through the virtual
   chair of :mod:`engine.chair`, and each roller tracks its virtual wheel's speed with a
   stiff speed loop plus the feedforward force that the rig's own (calibrated) inertia and
-  friction need: F_motor = m̂ a_virtual − F̂_hand + f̂(w) + feedback.
+  friction need: F_motor = m̂ a_virtual − F̂_hand + f̂(w) + feedback. The virtual chair is
+  driven by the observer's momentum-consistent force (its integral, the hand impulse, is
+  exact up to a bounded term; see :mod:`engine.observer`), not by the filtered force:
+  on terrain every lost mN·s becomes a position offset that gravity amplifies.
 - ``paper``: the seed paper's set-point switching. While a roller speeds up (the user
   pushes), its set-point is its own measured speed and the motor only cancels rig
   friction; while it slows, the set-point is the model's coasting speed (slope, rolling
@@ -187,7 +190,8 @@ class HapticRenderer:
         chair = self.chair
         f_hand_l = obs_l.hand_force_n
         f_hand_r = obs_r.hand_force_n
-        chair.step(self.dt_s, f_hand_l, f_hand_r)
+        # The impulse, not the filtered force: the chair's momentum must not drift.
+        chair.step(self.dt_s, obs_l.impulse_force_n, obs_r.impulse_force_n)
         half = self._half_b * chair.yaw_rate_radps
         half_a = self._half_b * chair.yaw_accel_radps2
         w_l = chair.speed_mps - half

@@ -5,6 +5,16 @@ encoder position and the motor force the engine commanded: a current estimator o
 (p, v, F_hand) of the rim model m v̇ = F_hand + F_motor − F_friction, whose gains come from
 :func:`engine.control_design.design_force_observer`. ``m`` and the friction are each
 side's *calibrated* values (:mod:`engine.calibration`), never the sim plant's truth.
+
+Besides the filtered force, each update yields ``impulse_force_n``: the mean hand force over
+the period just ended that the rim model needs to explain the *estimated* momentum change,
+F̄ = m̂ (v̂_k − v̂_{k−1})/dt − F̄_motor + f̂(v̂_{k−1}), i.e. the model's force plus the share of
+the innovation the filter put into the speed. Summed over ticks it telescopes:
+Σ F̄ dt = m̂ (v̂_N − v̂_0) − ∫F_motor dt + ∫f̂ dt, so its integral (the hand impulse) is exact
+to within m̂ times the bounded speed-estimate error, whatever the filter's lag — a lag
+only delays momentum, never loses it. The filtered force alone lacks the velocity
+corrections, and its integral wanders by tens of mN·s. The renderer drives the virtual
+chair with the impulse force and keeps the smooth filtered force for the feedforward.
 """
 
 from __future__ import annotations
@@ -52,19 +62,24 @@ class RimForceObserver:
         self.speed_mps = 0.0
         self.hand_force_n = 0.0
         self.hand_force_rate_nps = 0.0
+        self.impulse_force_n = 0.0
+        self._m_l_vel_dt = model.mass_kg * gains.l_vel / dt_s  # speed correction as force
 
     def reset(self, position_m: float, speed_mps: float = 0.0) -> None:
         self.position_m = position_m
         self.speed_mps = speed_mps
         self.hand_force_n = 0.0
         self.hand_force_rate_nps = 0.0
+        self.impulse_force_n = 0.0
 
     def update(self, measured_position_m: float, motor_force_n: float) -> None:
         """Predict over the last period with the motor force that acted, then correct.
 
         ``motor_force_n`` is the mean rim force of the motor over the last period [N]. After
         the update ``hand_force_n`` estimates the hand force at the end of the period and
-        ``hand_force_rate_nps`` its slope.
+        ``hand_force_rate_nps`` its slope; ``impulse_force_n`` is the momentum-consistent
+        mean hand force over the period (module docstring): the predicted ramp's mean
+        f + ḟ dt/2 plus m̂ l_v ν/dt, the speed correction expressed as a force.
         """
         dt = self._dt
         v = self.speed_mps
@@ -79,6 +94,7 @@ class RimForceObserver:
         self.speed_mps = v_pred + self._l_vel * innovation
         self.hand_force_n = f + dt * rate + self._l_force * innovation
         self.hand_force_rate_nps = rate + self._l_rate * innovation
+        self.impulse_force_n = f + 0.5 * dt * rate + self._m_l_vel_dt * innovation
 
     @property
     def accel_mps2(self) -> float:

@@ -121,3 +121,43 @@ def test_pid_renderer_runs() -> None:
     scenario = load_scenario("flat_corridor")
     res = simulate(params, scenario, load_rider(scenario.default_rider), 3.0)
     assert res.fidelity.rms_speed_error_pct < 1.0
+
+
+def _hand_impulse_errors() -> tuple[float, float, float]:
+    """A known push on the sim rig (one 0.45 s, 100 N half-sine on the left rim per
+    second, 4 s): max |∫(F̄ − F) dt| [N·s] of the impulse force, max |∫(F̄ − F) dt −
+    m̂ (v̂ − v)| (the momentum identity's residual) [N·s], and F̄'s per-tick RMS error [N]."""
+    params = SimParams()
+    driver = SimRigDriver(sim_rig_config(params, seed=5))
+    renderer = HapticRenderer(params, _Flat(), *_truth_rims(driver))
+    renderer.reset(ChairState(), driver.read(0.0))
+    dt = renderer.dt_s
+    r_w = params.chair.wheel_radius_m
+    obs = renderer.obs_left
+    mass = obs.model.mass_kg
+    err = worst = worst_residual = sq = 0.0
+    f_prev = 0.0
+    n = 4000
+    for k in range(1, n):
+        t = k * dt
+        driver.write(renderer.update(driver.read(t)))
+        # The estimate at tick k is of the force held over the period before it.
+        err += (obs.impulse_force_n - f_prev) * dt
+        sq += (obs.impulse_force_n - f_prev) ** 2
+        worst = max(worst, abs(err))
+        residual = err - mass * (obs.speed_mps - driver.wheel_speed_mps[0])
+        worst_residual = max(worst_residual, abs(residual))
+        phase = t % 1.0
+        f_prev = 100.0 * math.sin(math.pi * phase / 0.45) if phase < 0.45 else 0.0
+        driver.apply_hand_torque_nm(f_prev * r_w, 0.0)
+    return worst, worst_residual, math.sqrt(sq / n)
+
+
+def test_impulse_force_integral_matches_hand_impulse() -> None:
+    """The momentum identity: ∫F̄ dt − ∫F dt = m̂ (v̂ − v) + (friction-model error), so of
+    4 pushes of 28.6 N·s each the virtual chair misses only a bounded few mN·s (the
+    filtered force's integral misses about twice as much here, and drifts on long runs)."""
+    worst, worst_residual, rms_n = _hand_impulse_errors()
+    assert worst_residual < 0.012  # ≈ 8 mN·s lost once, through zero speed at the start
+    assert worst < 0.035  # plus the transient m̂ (v̂ − v) at push onsets
+    assert rms_n < 10.0  # per-tick noise, low-passed by the 90 kg virtual chair
