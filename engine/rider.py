@@ -59,6 +59,10 @@ MAX_SKIPPED_CYCLES = 10  # a longer gap between calls restarts the push rhythm
 JITTER_CLIP = 2.0  # jitter draws are clipped to ±2 sigma
 
 
+SPIN_HOLD_PER_MPS = 5.0
+"""Spin mode: share of effort moved from the forward to the backward push per m/s of drift."""
+
+
 def _wrap(angle_rad: float) -> float:
     return (angle_rad + math.pi) % (2.0 * math.pi) - math.pi
 
@@ -283,6 +287,14 @@ class VirtualRider:
         scale = effort * (1.0 + d_peak)
         self._cycle_left_nm = scale * self._peak_left_nm
         self._cycle_right_nm = scale * self._peak_right_nm
+        if self._spin:
+            # Spinning a chair whose COM is ahead of the axle drives the axle forward
+            # (v̇ = d ω²); a person spinning on the spot pulls back harder on the inner
+            # wheel to stay put. Split the effort by the forward speed they feel.
+            forward = 0.5 * (speed_left_mps + speed_right_mps)
+            lean = _clip(SPIN_HOLD_PER_MPS * forward, -0.8, 0.8) if math.isfinite(forward) else 0.0
+            self._cycle_left_nm *= 1.0 + lean
+            self._cycle_right_nm *= 1.0 - lean
         self._update_push()
 
     def _update_push(self) -> None:

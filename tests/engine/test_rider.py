@@ -345,3 +345,16 @@ def test_docs_cover_every_field_and_their_example_loads() -> None:
     example = re.search(r"```json\n(.*?)```", text, re.S)
     assert example is not None
     profile_from_dict(json.loads(example.group(1)), "docs example")
+
+
+def test_spin_rider_holds_the_spot_against_forward_drift() -> None:
+    # Drifting forward at 0.1 m/s, the spin rider moves 5 × 0.1 = 50 % of its effort from
+    # the forward (right) push to the backward (left) one: |left| / |right| = 1.5 / 0.5,
+    # and the forward push also loses 0.1/4 to the force-velocity factor (the backward
+    # one, against the motion, is not boosted): 3 / 0.975.
+    rider = VirtualRider(dataclasses.replace(load_rider("spin"), jitter_frac=0.0), [], seed=0)
+    data = series(rider, 1.0, speed_mps=0.1)
+    peak = max(range(len(data)), key=lambda i: abs(data[i][1]))
+    left, right = data[peak][1], data[peak][2]
+    assert left < 0.0 < right
+    assert -left / right == pytest.approx(3.0 / 0.975, rel=1e-6)
