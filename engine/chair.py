@@ -11,10 +11,10 @@ corrected, plus COM offset, rolling and turning resistance):
 
 The fixed-step integrator is a symmetric (Strang) splitting, second order in the step:
 a half kick of the driving forces (hands, gravity and the cross-slope moment, from the
-terrain at the current pose), half a step of rolling and turning resistance (solved
-exactly), half a step of the gyroscopic coupling m d ω², −m d v ω (an exact rotation of
-(√m·v, √I·ω)), the drift of the pose, then the same halves in reverse order, the last half
-kick with the terrain at the new pose — kept for the next step's first half kick, so each
+terrain at the current pose), half a step of the gyroscopic coupling m d ω², −m d v ω (an
+energy-neutral rotation of (√m·v, √I·ω)), half the drift of the pose, a whole step of
+rolling and turning resistance (solved exactly), then the same halves in reverse order, the
+last half kick with the terrain at the new pose — kept for the next step's first half kick, so each
 step samples the terrain once. Second order matters here: on a slope a chair with its
 COM ahead of the axle is unstable in yaw facing uphill (it wants to turn downhill), so
 first-order heading errors grow. The resistance steps can only shrink |v| and |ω| and
@@ -233,9 +233,26 @@ class VirtualChair:
         # K/2: first half kick with the terrain at the current pose.
         v = v0 + half * (drive_v - G_MPS2 * self.sin_pitch)
         w = w0 + half * (drive_w - gravity_w * self.sin_roll)
-        # R/2: resistance (fast path far from zero, where tanh = 1).
-        dec_v = self.rolling_resistance * G_MPS2 * self._cos_pitch * half
-        dec_w = self._m_turn * self._turn_factor / inertia * half
+        # G/2: gyroscopic coupling (Cayley rotation of (√m v, √I ω)), its rate taken at the
+        # sub-step's midpoint (ω̇ = −(m d/I) v ω) to keep second order.
+        ratio = self._sqrt_ratio
+        t = self._gyro_half * w * (1.0 - self._coriolis_quarter * v * dt_s) * dt_s
+        if t != 0.0:
+            k = 1.0 / (1.0 + t * t)
+            c = (1.0 - t * t) * k
+            sn = 2.0 * t * k
+            v, w = c * v + sn * ratio * w, c * w - sn * v / ratio
+        # D/2: drift of the pose along an arc at (v, ω).
+        quarter = 0.5 * half
+        psi = self.heading_rad
+        arc = half * v
+        x = self.x_m + arc * math.cos(psi + quarter * w)
+        y = self.y_m + arc * math.sin(psi + quarter * w)
+        psi += half * w
+        # R: rolling and turning resistance over the whole step, exactly (fast path far
+        # from zero, where tanh = 1 to 1e-26).
+        dec_v = self.rolling_resistance * G_MPS2 * self._cos_pitch * dt_s
+        dec_w = self._m_turn * self._turn_factor / inertia * dt_s
         eps_v = ROLL_SMOOTHING_MPS
         eps_w = TURN_SMOOTHING_RADPS
         if v > 30.0 * eps_v + dec_v:
@@ -250,45 +267,35 @@ class VirtualChair:
             w += dec_w
         else:
             w = tanh_decay(w, dec_w, eps_w)
-        # G/2: gyroscopic coupling (Cayley rotation of (√m v, √I ω)).
-        ratio = self._sqrt_ratio
-        # Rotation rate taken at the sub-step's midpoint (ω̇ = −(m d/I) v ω): second order.
+        # D/2, G/2 again.
+        arc = half * v
+        x += arc * math.cos(psi + quarter * w)
+        y += arc * math.sin(psi + quarter * w)
+        psi += half * w
+        self.x_m = x
+        self.y_m = y
+        self.heading_rad = psi
         t = self._gyro_half * w * (1.0 - self._coriolis_quarter * v * dt_s) * dt_s
         if t != 0.0:
             k = 1.0 / (1.0 + t * t)
             c = (1.0 - t * t) * k
             sn = 2.0 * t * k
             v, w = c * v + sn * ratio * w, c * w - sn * v / ratio
-        # D: drift of the pose along an arc at the mid-step (v, ω).
-        psi = self.heading_rad
-        psi_mid = psi + half * w
-        self.x_m += dt_s * v * math.cos(psi_mid)
-        self.y_m += dt_s * v * math.sin(psi_mid)
-        self.heading_rad = psi + dt_s * w
-        # G/2, R/2 again, in reverse order.
-        # Rotation rate taken at the sub-step's midpoint (ω̇ = −(m d/I) v ω): second order.
-        t = self._gyro_half * w * (1.0 - self._coriolis_quarter * v * dt_s) * dt_s
-        if t != 0.0:
-            k = 1.0 / (1.0 + t * t)
-            c = (1.0 - t * t) * k
-            sn = 2.0 * t * k
-            v, w = c * v + sn * ratio * w, c * w - sn * v / ratio
-        if v > 30.0 * eps_v + dec_v:
-            v -= dec_v
-        elif v < -30.0 * eps_v - dec_v:
-            v += dec_v
-        else:
-            v = tanh_decay(v, dec_v, eps_v)
-        if w > 30.0 * eps_w + dec_w:
-            w -= dec_w
-        elif w < -30.0 * eps_w - dec_w:
-            w += dec_w
-        else:
-            w = tanh_decay(w, dec_w, eps_w)
         # K/2: second half kick with the terrain at the new pose (kept for the next step).
-        self._sample()
-        v += half * (drive_v - G_MPS2 * self.sin_pitch)
-        w += half * (drive_w - gravity_w * self.sin_roll)
+        cos_psi = math.cos(psi)
+        sin_psi = math.sin(psi)
+        gx, gy, crr, turn_factor = self.terrain.sample(x, y)
+        slope = gx * cos_psi + gy * sin_psi
+        f = math.sqrt(1.0 + slope * slope)
+        sin_pitch = slope / f
+        sin_roll = (gy * cos_psi - gx * sin_psi) / (math.sqrt(1.0 + gx * gx + gy * gy) * f)
+        self.sin_pitch = sin_pitch
+        self.sin_roll = sin_roll
+        self._cos_pitch = 1.0 / f
+        self.rolling_resistance = crr
+        self._turn_factor = turn_factor
+        v += half * (drive_v - G_MPS2 * sin_pitch)
+        w += half * (drive_w - gravity_w * sin_roll)
         self.accel_mps2 = (v - v0) / dt_s
         self.yaw_accel_radps2 = (w - w0) / dt_s
         self.speed_mps = v

@@ -212,7 +212,7 @@ def test_tanh_decay_is_the_exact_solution() -> None:
 
 
 def test_step_is_the_documented_splitting() -> None:
-    # K/2 R/2 G/2 D G/2 R/2 K/2 composed from the sub-step methods equals step().
+    # K/2 G/2 D/2 R D/2 G/2 K/2 composed from the sub-step methods equals step().
     chair_p = ChairParams()
     terrain = Plane(0.02, -0.03, 0.02)
     a = VirtualChair(chair_p, terrain)
@@ -229,18 +229,20 @@ def test_step_is_the_documented_splitting() -> None:
     g_w = m * G_MPS2 * chair_p.com_offset_m / inertia
     v = 0.9 + dt / 2 * (drive_v - G_MPS2 * b.sin_pitch)
     w = 0.25 + dt / 2 * (drive_w - g_w * b.sin_roll)
-    v, w = b._resist(dt / 2, v, w)
     v, w = b._gyro_rotate(dt / 2, v, w)
-    psi_mid = 0.4 + dt / 2 * w
-    x = 1.0 + dt * v * math.cos(psi_mid)
-    y = 2.0 + dt * v * math.sin(psi_mid)
-    b.x_m, b.y_m, b.heading_rad = x, y, 0.4 + dt * w
+    x = 1.0 + dt / 2 * v * math.cos(0.4 + dt / 4 * w)
+    y = 2.0 + dt / 2 * v * math.sin(0.4 + dt / 4 * w)
+    psi = 0.4 + dt / 2 * w
+    v, w = b._resist(dt, v, w)
+    x += dt / 2 * v * math.cos(psi + dt / 4 * w)
+    y += dt / 2 * v * math.sin(psi + dt / 4 * w)
+    psi += dt / 2 * w
     v, w = b._gyro_rotate(dt / 2, v, w)
-    v, w = b._resist(dt / 2, v, w)
+    b.x_m, b.y_m, b.heading_rad = x, y, psi
     b._sample()
     v += dt / 2 * (drive_v - G_MPS2 * b.sin_pitch)
     w += dt / 2 * (drive_w - g_w * b.sin_roll)
-    assert (a.x_m, a.y_m, a.heading_rad) == pytest.approx((x, y, b.heading_rad), rel=1e-12)
+    assert (a.x_m, a.y_m, a.heading_rad) == pytest.approx((x, y, psi), rel=1e-12)
     assert a.speed_mps == pytest.approx(v, rel=1e-12)
     assert a.yaw_rate_radps == pytest.approx(w, rel=1e-12)
 
