@@ -90,10 +90,10 @@ def run_rendered(
     """Run the rendered loop for ``duration_s`` of simulated time at the renderer's rate."""
     dt = renderer.dt_s
     n = round(duration_s / dt)
-    cols = {name: array("d") for name, _ in COLUMNS}
-    (c_t, c_x, c_y, c_h, c_p, c_r, c_wl, c_wr, c_tl, c_tr, c_hl, c_hr, c_ml, c_mr, c_fl, c_fr) = (
-        cols[name] for name, _ in COLUMNS
-    )
+    # One flat typed array, one extend per tick (16 appends cost three times as much);
+    # pitch and roll are stored as sines and converted once at the end.
+    flat = array("d")
+    extend = flat.extend
     chair = renderer.chair
     sensors = driver.read(0.0)
     renderer.reset(start, sensors)
@@ -104,7 +104,6 @@ def run_rendered(
     torque = rider.torque_nm
     obs_l = renderer.obs_left
     obs_r = renderer.obs_right
-    asin = math.asin
     every = max(1, n // 100)
     wall0 = time.perf_counter()
     for k in range(n):
@@ -117,27 +116,35 @@ def run_rendered(
             t, chair.x_m, chair.y_m, chair.heading_rad, speed_l, speed_r, chair.sin_pitch
         )
         push(tau_l, tau_r)
-        c_t.append(t)
-        c_x.append(chair.x_m)
-        c_y.append(chair.y_m)
-        c_h.append(chair.heading_rad)
-        c_p.append(asin(chair.sin_pitch))
-        c_r.append(asin(chair.sin_roll))
-        c_wl.append(speed_l)
-        c_wr.append(speed_r)
-        c_tl.append(renderer.target_left_mps)
-        c_tr.append(renderer.target_right_mps)
-        c_hl.append(tau_l)
-        c_hr.append(tau_r)
-        c_ml.append(command.motor_left_torque_nm)
-        c_mr.append(command.motor_right_torque_nm)
-        c_fl.append(obs_l.hand_force_n)
-        c_fr.append(obs_r.hand_force_n)
+        extend(
+            (
+                t,
+                chair.x_m,
+                chair.y_m,
+                chair.heading_rad,
+                chair.sin_pitch,
+                chair.sin_roll,
+                speed_l,
+                speed_r,
+                renderer.target_left_mps,
+                renderer.target_right_mps,
+                tau_l,
+                tau_r,
+                command[0],
+                command[1],
+                obs_l.hand_force_n,
+                obs_r.hand_force_n,
+            )
+        )
         if progress is not None and k % every == 0:
             progress(k / n)
     wall = time.perf_counter() - wall0
     driver.safe_stop()
-    rec = Recording({name: np.frombuffer(arr, dtype=np.float64) for name, arr in cols.items()})
+    table = np.frombuffer(flat, dtype=np.float64).reshape(n, len(COLUMNS))
+    columns = {name: np.ascontiguousarray(table[:, i]) for i, (name, _) in enumerate(COLUMNS)}
+    columns["pitch_rad"] = np.arcsin(columns["pitch_rad"])
+    columns["roll_rad"] = np.arcsin(columns["roll_rad"])
+    rec = Recording(columns)
     rec.ticks = n
     rec.wall_s = wall
     return rec
