@@ -109,9 +109,10 @@ class RigParams:
     def physical_mass_kg(self, chair: ChairParams) -> float:
         """Rim-equivalent inertia of wheel + roller + motor, m_phys (DESIGN §4)."""
         rw, rr, n = chair.wheel_radius_m, self.roller_radius_m, self.motor_to_roller_ratio
-        return chair.wheel_inertia_kgm2 / rw**2 + (
-            self.roller_inertia_kgm2 + n**2 * self.motor_inertia_kgm2
-        ) / rr**2
+        return (
+            chair.wheel_inertia_kgm2 / rw**2
+            + (self.roller_inertia_kgm2 + n**2 * self.motor_inertia_kgm2) / rr**2
+        )
 
     @property
     def encoder_step_m(self) -> float:
