@@ -44,6 +44,8 @@ class EngineConfig:
     telemetry_slots: int = 65536
     session: SessionSpec = field(default_factory=SessionSpec)
     max_seconds: float | None = None
+    test_hooks: bool = False
+    """Let the loop accept fault-injection commands (``test_stall``); benches and tests only."""
 
 
 def build_session(spec: SessionSpec, rate_hz: float) -> Any:
@@ -92,14 +94,23 @@ def engine_main(cfg: EngineConfig, shm_name: str, conn: Connection) -> None:
             spec = SessionSpec(**json.loads(Path(text).read_text()))
             return build_session(spec, cfg.rate_hz)
 
-        loop = LiveLoop(driver, session, supervisor, channel, cfg.rate_hz, on_load=on_load)
+        loop = LiveLoop(
+            driver,
+            session,
+            supervisor,
+            channel,
+            cfg.rate_hz,
+            on_load=on_load,
+            test_hooks=cfg.test_hooks,
+        )
         rt = enter_realtime(cfg.rt_priority, cfg.cpu)
         loop.rt_fifo = rt.sched_fifo
         loop.rt_locked = rt.memory_locked
         conn.send({"ready": True, "rt": rt.to_dict()})
         report = loop.run(cfg.max_seconds)
         leave_realtime()
-        conn.send({"done": True, "report": asdict(report), "rt": rt.to_dict()})
+        link = dict(getattr(driver, "stats", {}))  # the serial link's counters, if any
+        conn.send({"done": True, "report": asdict(report), "rt": rt.to_dict(), "driver": link})
     except Exception as exc:  # reported to the parent, which shows it as one line
         conn.send({"error": f"{exc.__class__.__name__}: {exc}"})
     finally:

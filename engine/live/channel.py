@@ -25,7 +25,7 @@ from dataclasses import dataclass
 from multiprocessing import shared_memory
 
 MAGIC = 0x57534D31  # "WSM1"
-LAYOUT_VERSION = 1
+LAYOUT_VERSION = 2
 
 TELEMETRY_FIELDS: tuple[str, ...] = (
     "t_s",
@@ -65,6 +65,7 @@ COMMANDS: tuple[str, ...] = (
     "load",
     "shutdown",
     "hand",
+    "test_stall",
 )
 COMMAND_CODES = {name: i + 1 for i, name in enumerate(COMMANDS)}
 
@@ -73,7 +74,7 @@ _STATUS = struct.Struct("<qqdiiiiqdddq")
 # seq, tick, t_s, state, fault, sched_fifo, mem_locked, missed, p99_us, p999_us, max_us, hb_ns
 _APP_HB = struct.Struct("<qq")  # counter, monotonic ns
 _CMD = struct.Struct("<qiiffff96s")  # seq, code, authorised, 4 args, text
-_REPLY = struct.Struct("<qii96s")  # seq answered, accepted, state, reason
+_REPLY = struct.Struct("<qiiq96s")  # seq answered, accepted, state, telemetry seq, reason
 _HEAD = struct.Struct("<q")
 
 OFF_HEADER = 0
@@ -117,6 +118,8 @@ class Reply:
     accepted: bool
     state: int
     reason: str
+    tick: int = -1
+    """Telemetry seq of the tick that handled the command (its sample comes after it)."""
 
 
 def _view(shm: shared_memory.SharedMemory) -> memoryview:
@@ -192,9 +195,10 @@ class Channel:
         _HEAD.pack_into(buf, OFF_TELEM_HEAD, head + 1)
 
     def write_status(self, status: EngineStatus) -> None:
-        _STATUS.pack_into(
-            self.buf,
-            OFF_STATUS,
+        # Packed aside, then copied in one memcpy: struct's pack_into zero-fills its target
+        # first and writes integers byte by byte, so a reader in the other process could
+        # see zeros or half-written fields (state "idle", a heartbeat at time 0).
+        self.buf[OFF_STATUS : OFF_STATUS + _STATUS.size] = _STATUS.pack(
             0,
             status.tick,
             status.t_s,
@@ -235,12 +239,14 @@ class Channel:
     def reply(self, seq: int, accepted: bool, state: int, reason: str) -> None:
         buf = self.buf
         (head,) = _HEAD.unpack_from(buf, OFF_REPLY_HEAD)
+        (tick,) = _HEAD.unpack_from(buf, OFF_TELEM_HEAD)  # this tick's sample comes next
         off = OFF_REPLY + (head % REPLY_SLOTS) * _REPLY.size
-        _REPLY.pack_into(buf, off, seq, int(accepted), state, reason.encode()[:96])
+        _REPLY.pack_into(buf, off, seq, int(accepted), state, tick, reason.encode()[:96])
         _HEAD.pack_into(buf, OFF_REPLY_HEAD, head + 1)
 
     def app_heartbeat(self) -> tuple[int, int]:
-        counter, ns = _APP_HB.unpack_from(self.buf, OFF_APP_HB)
+        # One copy out, then unpack (see write_status): never a half-written beat.
+        counter, ns = _APP_HB.unpack(self.buf[OFF_APP_HB : OFF_APP_HB + _APP_HB.size])
         return int(counter), int(ns)
 
     # -- app side ---------------------------------------------------------------------
@@ -273,24 +279,26 @@ class Channel:
         out: list[Reply] = []
         tail = max(self._reply_tail, head - REPLY_SLOTS)
         while tail < head:
-            seq, acc, state, reason = _REPLY.unpack_from(
+            seq, acc, state, tick, reason = _REPLY.unpack_from(
                 buf, OFF_REPLY + (tail % REPLY_SLOTS) * _REPLY.size
             )
-            out.append(
-                Reply(seq, bool(acc), state, reason.rstrip(b"\0").decode("utf-8", "replace"))
-            )
+            text = reason.rstrip(b"\0").decode("utf-8", "replace")
+            out.append(Reply(seq, bool(acc), state, text, tick))
             tail += 1
         self._reply_tail = tail
         return out
 
     def beat(self) -> None:
         """The app's heartbeat: call at least every 100 ms while the app is alive."""
-        counter, _ = _APP_HB.unpack_from(self.buf, OFF_APP_HB)
-        _APP_HB.pack_into(self.buf, OFF_APP_HB, counter + 1, time.monotonic_ns())
+        counter, _ = _APP_HB.unpack_from(self.buf, OFF_APP_HB)  # only we write it
+        # One 16-byte copy, not pack_into (which zero-fills first: the engine once read a
+        # beat at time 0, an age of the whole uptime, and stopped a healthy session).
+        beat = _APP_HB.pack(counter + 1, time.monotonic_ns())
+        self.buf[OFF_APP_HB : OFF_APP_HB + _APP_HB.size] = beat
 
     def status(self) -> EngineStatus:
-        (_, tick, t_s, state, fault, fifo, locked, missed, p99, p999, mx, hb) = _STATUS.unpack_from(
-            self.buf, OFF_STATUS
+        (_, tick, t_s, state, fault, fifo, locked, missed, p99, p999, mx, hb) = _STATUS.unpack(
+            self.buf[OFF_STATUS : OFF_STATUS + _STATUS.size]
         )
         return EngineStatus(
             tick, t_s, state, fault, bool(fifo), bool(locked), missed, p99, p999, mx, hb

@@ -40,6 +40,8 @@ FAULT_CODES: dict[str, int] = {code.value: i + 1 for i, code in enumerate(FaultC
 HAND_COMMAND_MAX_S = 0.5
 """A keyboard push holds for at most this long: a lost key-up cannot keep a motor going."""
 HAND_COMMAND_MAX_NM = 60.0
+TEST_STALL_MAX_TICKS = 10_000
+TEST_STALL_MAX_MS = 20.0
 
 
 def make_supervisor(params: SimParams, dt_s: float, actuator_count: int) -> Supervisor:
@@ -85,6 +87,7 @@ class LiveLoop:
         channel: Channel,
         rate_hz: float,
         on_load: Callable[[str], LoopSession] | None = None,
+        test_hooks: bool = False,
     ) -> None:
         self.driver = driver
         self.human: HandTorqueInput | None = driver if isinstance(driver, HandTorqueInput) else None
@@ -104,10 +107,17 @@ class LiveLoop:
         self._t0_ns = 0
         self._last_state = ""
         self._speed = (0.0, 0.0)
+        """Encoder speed estimate [m/s] for the ticks the renderer does not run (a braking
+        ramp needs the wheels' real speed, not 0)."""
+        self._last_counts: tuple[int, int] | None = None
         self.rt_fifo = False
         self.rt_locked = False
         self.calibration_error = ""
         self._phys_t_s = 0.0
+        self.test_hooks = test_hooks
+        """Accept ``test_stall`` (fault-injection benches and tests only; off by default)."""
+        self._stall_ticks = 0
+        self._stall_ns = 0
 
     # -- commands ------------------------------------------------------------------------
     def _handle_commands(self, t_s: float) -> str:
@@ -130,6 +140,8 @@ class LiveLoop:
                 ok, reason = self._hand_command(t_s, args)
             elif name == "load":
                 ok, reason = self._load(text)
+            elif name == "test_stall":
+                ok, reason = self._test_stall(args)
             elif name == "invalid":
                 ok, reason = False, "malformed command slot"
             else:
@@ -137,6 +149,10 @@ class LiveLoop:
                 ok, reason = result.accepted, result.reason
                 if ok and name in ("estop", "stop"):
                     abort = name
+                if ok and name == "arm":
+                    # Every session calibrates afresh (and re-homes): the last session's
+                    # renderer has drifted and the rider's chair may have changed.
+                    self.session.renderer = None
             if not ok:
                 self.rejected += 1
             self.channel.reply(seq, ok, STATE_CODES.get(self.supervisor.state, -1), reason)
@@ -151,6 +167,25 @@ class LiveLoop:
             return False, f"hand: torque beyond ±{HAND_COMMAND_MAX_NM:g} N·m"
         self._hand = (left, right)
         self._hand_until_s = t_s + min(max(hold, 0.0), HAND_COMMAND_MAX_S)
+        return True, "ok"
+
+    def _test_stall(self, args: tuple[float, ...]) -> tuple[bool, str]:
+        """Fault injection: busy-wait ``args[1]`` ms after each of the next ``args[0]`` ticks."""
+        if not self.test_hooks:
+            return False, "test_stall rejected: test hooks are off in this engine"
+        ticks, ms = args[0], args[1]
+        if not (
+            math.isfinite(ticks)
+            and math.isfinite(ms)
+            and 1 <= ticks <= TEST_STALL_MAX_TICKS
+            and 0.0 < ms <= TEST_STALL_MAX_MS
+        ):
+            return False, (
+                f"test_stall rejected: ticks 1..{TEST_STALL_MAX_TICKS}, "
+                f"ms in (0, {TEST_STALL_MAX_MS:g}]"
+            )
+        self._stall_ticks = int(ticks)
+        self._stall_ns = int(ms * 1e6)
         return True, "ok"
 
     def _load(self, text: str) -> tuple[bool, str]:
@@ -190,16 +225,25 @@ class LiveLoop:
             self.supervisor.handle("stop", clock())
             self.supervisor.events.append((clock(), "fault", f"calibration: {exc}"))
             self.calibration_error = str(exc)
+            self._resume_clock(clock())
             return
         left = RimModel(cal.left.mass_kg, cal.left.coulomb_n, cal.left.viscous_nspm)
         right = RimModel(cal.right.mass_kg, cal.right.coulomb_n, cal.right.viscous_nspm)
         session.renderer = HapticRenderer(session.params, session.scenario.terrain, left, right)
         session.calibration = cal.to_dict()
-        self.supervisor.handle("homed", clock())
-        # The sweep ran its own deadlines and clock: resume ours from now.
+        # ``homed`` follows once the platform is on its zero sensors (see _tick); a rig
+        # without actuators is there already.
+        if not self.supervisor.level_setpoints_m:
+            self.supervisor.handle("homed", clock())
+        self._resume_clock(clock())
+
+    def _resume_clock(self, t_s: float) -> None:
+        """The sweep ran its own deadlines and clock: resume ours from now (after a failed
+        sweep too, or the next tick would count the whole sweep as one late tick)."""
         self._deadline_ns = time.monotonic_ns() + self.period_ns
-        self._phys_t_s = clock()
+        self._phys_t_s = t_s
         self.stats._last_ns = 0
+        self._last_counts = None  # the sweep moved the wheels: no speed across it
 
     # -- the loop ------------------------------------------------------------------------
     def run(self, max_seconds: float | None = None) -> LoopReport:
@@ -220,6 +264,11 @@ class LiveLoop:
             # timing (counted below) but never skews the physics.
             self._phys_t_s += self.dt_s
             self._tick(self._phys_t_s, now)
+            if self._stall_ticks:  # test hook (off unless test_hooks): an overrunning tick
+                self._stall_ticks -= 1
+                spin_until = time.monotonic_ns() + self._stall_ns
+                while time.monotonic_ns() < spin_until:
+                    pass
             tick += 1
             self._deadline_ns += period
             after = time.monotonic_ns()
@@ -256,7 +305,14 @@ class LiveLoop:
             return
         renderer = self.session.renderer
         self._last_state = state
-        if state == "running" and renderer is not None:
+        self._update_speed(sensors)
+        homing = state == "homing"
+        if homing:
+            # Calibrated: drive the platform actuators onto their zero sensors.
+            proposed = motor_command(0.0, 0.0, (0.0,) * len(sensors.actuator_positions_m))
+            speed_l, speed_r = self._speed
+            chair = None
+        elif state == "running" and renderer is not None:
             if sup.needs_resync:
                 self._resync(renderer, sensors)
             proposed = renderer.update(sensors)
@@ -273,6 +329,10 @@ class LiveLoop:
         roll = math.asin(chair.sin_roll) if chair is not None else 0.0
         final = sup.tick(t_s, sensors, proposed, speed_l, speed_r, 0.0, 0.0, self._overrun, hb_age)
         driver.write(final)
+        if homing and sup.state == "homing":
+            want = (1 << len(sensors.actuator_positions_m)) - 1
+            if sensors.zero_flags & want == want:
+                sup.handle("homed", t_s)
         hand_l, hand_r = self._hands(t_s, chair, sensors)
         exec_us = (time.monotonic_ns() - now_ns) * 1e-3
         lateness_us = (now_ns - self._deadline_ns) * 1e-3
@@ -322,6 +382,22 @@ class LiveLoop:
             right += self._hand[1]
         human.apply_hand_torque_nm(left, right)
         return left, right
+
+    def _update_speed(self, sensors: RigSensors) -> None:
+        """Low-passed (10 ticks) encoder difference, every tick, so it is warm on leaving
+        running."""
+        counts = (sensors.encoder_left_counts, sensors.encoder_right_counts)
+        last = self._last_counts
+        self._last_counts = counts
+        if last is None:
+            return
+        k = self.session.params.rig.encoder_step_m / self.dt_s
+        a = 0.1
+        vl, vr = self._speed
+        self._speed = (
+            vl + a * ((counts[0] - last[0]) * k - vl),
+            vr + a * ((counts[1] - last[1]) * k - vr),
+        )
 
     def _resync(self, renderer: HapticRenderer, sensors: RigSensors) -> None:
         c = renderer.chair
