@@ -236,11 +236,19 @@ def _sweep(
     return tuple(np.asarray(a, dtype=np.float64) for a in arrays)
 
 
+_SPIN_S = 0.00015
+"""Busy-wait only the last 150 µs before a deadline: the live loop runs this at SCHED_FIFO,
+where spinning whole periods would hit the kernel's real-time throttling (95 % of each
+second) and stall the process for 50 ms at a time."""
+
+
 def _wait_until(clock: Callable[[], float], deadline_s: float) -> float:
     now = clock()
+    remaining = deadline_s - now - _SPIN_S
+    if remaining > 0.0:
+        time.sleep(remaining)
+        now = clock()
     while now < deadline_s:
-        if deadline_s - now > 0.002:
-            time.sleep(0.001)
         now = clock()
     return now
 

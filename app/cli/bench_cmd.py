@@ -43,9 +43,10 @@ def add_parser(sub: Any) -> None:
     s.add_argument("--rate", type=float, default=1000.0, metavar="HZ")
     s.add_argument("--json", action="store_true")
     s.set_defaults(func=run_sim)
-    from app.cli.engine_cmd import add_bench_parser
+    from app.cli import engine_cmd, faults_cmd
 
-    add_bench_parser(bsub)
+    engine_cmd.add_bench_parser(bsub)
+    faults_cmd.add_bench_parser(bsub)
 
 
 def run_fidelity(args: argparse.Namespace) -> int:
