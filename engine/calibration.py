@@ -211,7 +211,9 @@ def _sweep(
             reason = abort()
             if reason:
                 raise CalibrationError(f"calibration aborted: {reason}")
-        times.append(t_s)
+        # The sample's own time (a serial board's reading can be a tick or two old).
+        sample_s = sensors.t_s - t0
+        times.append(sample_s if math.isfinite(sample_s) else t_s)
         cmd = [0.0, 0.0]
         counts = (sensors.encoder_left_counts, sensors.encoder_right_counts)
         reported[0].append(sensors.motor_left_torque_nm * force_per_torque)
@@ -220,7 +222,7 @@ def _sweep(
             p = counts[i] * step_m
             pos[i].append(p)
             j = max(0, k - base)
-            span = t_s - times[j]
+            span = times[k] - times[j]
             v = (p - pos[i][j]) / span if span > 0.0 else 0.0
             if abs(v) > _OVERSPEED_MPS:
                 raise CalibrationError(f"{phases.side} wheel overspeed ({v:.2f} m/s)")

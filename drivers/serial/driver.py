@@ -113,6 +113,7 @@ class SerialRigDriver:
         self._seq = 0
         self._state: State | None = None
         self._state_at_s = -math.inf
+        self._clock_offset_s = math.inf
         self._port_error = ""
         self._closed = False
         self.board_id = 0
@@ -219,6 +220,10 @@ class SerialRigDriver:
             return
         self._state = state
         self._state_at_s = now_s
+        # Board clock → host clock: the smallest (arrival − board time) seen is the offset
+        # with the least transport delay; let it creep up slowly for clock drift.
+        offset = now_s - state.board_time_us * 1e-6
+        self._clock_offset_s = min(self._clock_offset_s + 1e-7, offset)
 
     def _drain(self) -> None:
         port = self._port
@@ -260,10 +265,13 @@ class SerialRigDriver:
         else:
             fault = _BOARD_FAULT_NAMES[state.fault_code]
             self._link_was_lost = False
+        # Report the sample's own time on the caller's clock: t_s minus the sample's age.
+        age_s = self._clock() - (state.board_time_us * 1e-6 + self._clock_offset_s)
+        sample_t_s = t_s - age_s if 0.0 <= age_s < 1.0 else t_s
         return _new_record(
             RigSensors,
             (
-                t_s,
+                sample_t_s,
                 state.encoder_left_counts,
                 state.encoder_right_counts,
                 state.torque_left_nm,
