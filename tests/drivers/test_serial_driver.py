@@ -85,7 +85,8 @@ def test_sensors_come_from_the_newest_state(emu: BoardEmulator) -> None:
     try:
         settle(d, RigCommand(2.0, 2.0, (0.076, 0.076)), 20)
         s = d.read(12.5)
-        assert s.t_s == 12.5 and s.fault == "" and len(s.actuator_positions_m) == 2
+        # t_s is the sample's own time on the caller's clock: at most a little before 12.5 s.
+        assert 12.4 < s.t_s <= 12.5 and s.fault == "" and len(s.actuator_positions_m) == 2
         assert s.seq > 10 and d.command_seq - d.echo_seq in (0, 1)  # the board keeps up
         assert d.board_id == emu.board.board_id
         assert set(d.stats) >= {"frames_ok", "crc_errors", "dropped_seq", "stale"}
