@@ -136,6 +136,7 @@ class SafetyMonitor:
         self.overruns_in_row = 0
         self._primed = False
         self._prev_t = 0.0
+        self._prev_sample_t = 0.0
         self._prev_seq = 0
         self._seq_stale = 0
         self._prev_cl = 0
@@ -192,6 +193,10 @@ class SafetyMonitor:
         dcl = cl - self._prev_cl
         dcr = cr - self._prev_cr
         prev_seq = self._prev_seq
+        # The jump limit scales with the time between the two *samples* (a serial reading
+        # that arrives late after a stall legitimately carries several ticks of motion).
+        sample_dt = _t - self._prev_sample_t
+        self._prev_sample_t = _t
         self._prev_t = t_s
         self._prev_cl = cl
         self._prev_cr = cr
@@ -278,7 +283,7 @@ class SafetyMonitor:
                 f"roller speeds {vl:.3f}/{vr:.3f} m/s beyond ±{vmax:g} m/s"
             )
         if primed:
-            jump = self._jump_counts_per_s * dt
+            jump = self._jump_counts_per_s * (sample_dt if sample_dt > dt else dt)
             if dcl > jump or dcl < -jump or dcr > jump or dcr < -jump:
                 return FaultCode.ENCODER_JUMP, (
                     f"encoder steps {dcl}/{dcr} counts in {dt * 1e3:.3f} ms "
