@@ -69,14 +69,14 @@ def _serve(port: int, db_path: str, seconds: float) -> None:
     server.run()
 
 
-def _client(port: int, seconds: float, connections: int, out: Any) -> None:
+def _client(port: int, seconds: float, connections: int, out: Any, stop: Any) -> None:
     deadline = time.monotonic() + seconds
     latencies: list[float] = []
     errors = [0]
 
     def worker() -> None:
         conn = None
-        while time.monotonic() < deadline:
+        while time.monotonic() < deadline and not stop.is_set():
             try:
                 if conn is None:
                     conn = http.client.HTTPConnection("127.0.0.1", port, timeout=5)
@@ -116,9 +116,10 @@ class WebLoad:
         self._server.start()
         self._wait_listening(10.0)
         self._queue: Any = ctx.Queue()
+        self._stop = ctx.Event()
         self._client = ctx.Process(
             target=_client,
-            args=(self._port, self.seconds, self.connections, self._queue),
+            args=(self._port, self.seconds, self.connections, self._queue, self._stop),
             daemon=True,
         )
         self._client.start()
@@ -135,6 +136,7 @@ class WebLoad:
 
     def stop(self) -> dict[str, Any]:
         result: dict[str, Any] = {"requests": 0, "errors": 0}
+        self._stop.set()
         try:
             data = self._queue.get(timeout=self.seconds + 15.0)
             lat = sorted(data["latencies"])

@@ -40,6 +40,7 @@ def add_bench_parser(bsub: Any) -> None:
     b.add_argument("--seconds", type=float, default=20.0)
     b.add_argument("--rate", type=float, default=1000.0, metavar="HZ")
     b.add_argument("--load", choices=["none", "web"], default="none")
+    b.add_argument("--no-baseline", action="store_true", help="skip the empty-tick baseline run")
     b.add_argument("--json", action="store_true")
     b.set_defaults(func=run_bench_loop)
 
@@ -113,6 +114,27 @@ def run_engine(args: argparse.Namespace) -> int:
     return 0
 
 
+def _fault_label(number: int) -> str:
+    from engine.live.loop import FAULT_CODES
+
+    names = {v: k for k, v in FAULT_CODES.items()}
+    return names.get(number, str(number))
+
+
+def _baseline(seconds: float, rate_hz: float) -> dict[str, Any]:
+    """The empty-tick loop in its own real-time process: what this machine allows now."""
+    import multiprocessing as mp
+
+    from engine.live.rtsched import bare_loop_jitter
+
+    ctx = mp.get_context("spawn")
+    with ctx.Pool(1) as pool:
+        result: dict[str, Any] = pool.apply(
+            bare_loop_jitter, (seconds, round(1e9 / rate_hz), 80, 1)
+        )
+    return result
+
+
 def run_bench_loop(args: argparse.Namespace) -> int:
     if not (math.isfinite(args.seconds) and 1.0 <= args.seconds <= 3600.0):
         raise UsageError(f"--seconds = {args.seconds:g} is out of range: allowed 1 to 3600")
@@ -121,23 +143,31 @@ def run_bench_loop(args: argparse.Namespace) -> int:
     handle = EngineHandle(_config(args, "steady", None)).start()
     load = None
     try:
-        _arm_and_start(handle)
         if args.load == "web":
-            load = WebLoad(seconds=args.seconds)
+            # Started first: spawning the server takes seconds, and the app heartbeat must
+            # keep beating while the session runs.
+            load = WebLoad(seconds=args.seconds + 40.0)
             load.start()
+        _arm_and_start(handle)
         handle.channel.drain_telemetry(10**7)  # count from here
         end = time.monotonic() + args.seconds
         lateness: list[float] = []
         states: list[float] = []
+        faults: dict[int, int] = {}
         while time.monotonic() < end:
             handle.beat()
             for row in handle.channel.drain_telemetry():
                 lateness.append(row[-2])
                 states.append(row[17])
+                code = int(row[18])
+                faults[code] = faults.get(code, 0) + 1
             time.sleep(0.01)
         load_stats = load.stop() if load is not None else {}
     finally:
         final = handle.stop()
+    baseline: dict[str, Any] = {}
+    if not args.no_baseline:
+        baseline = _baseline(min(args.seconds, 10.0), args.rate)
     report = final.get("report", {})
     jitter = report.get("jitter_us", {})
     running = sum(1 for s in states if s == STATE_CODES["running"])
@@ -156,6 +186,8 @@ def run_bench_loop(args: argparse.Namespace) -> int:
         "running_share": running / len(states) if states else 0.0,
         "lateness_us_median": statistics.median(lateness) if lateness else None,
         "web_load": load_stats,
+        "faults_seen": {_fault_label(k): v for k, v in faults.items() if k},
+        "baseline_empty_tick": baseline,
     }
     if args.json:
         print_json(out)
@@ -177,6 +209,14 @@ def run_bench_loop(args: argparse.Namespace) -> int:
             (
                 "web requests (errors)",
                 f"{load_stats.get('requests', 0)} ({load_stats.get('errors', 0)})",
+            ),
+            ("faults seen (ticks)", out["faults_seen"] or "none"),
+            (
+                "baseline, empty tick: p99 / p99.9 / max µs, missed",
+                f"{baseline.get('p99')} / {baseline.get('p999')} / {baseline.get('max')}, "
+                f"{baseline.get('missed')}"
+                if baseline
+                else "skipped",
             ),
         ],
     )

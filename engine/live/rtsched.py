@@ -167,3 +167,24 @@ class JitterStats:
             "p999": self.percentile_us(0.999),
             "max": self.max_us,
         }
+
+
+def bare_loop_jitter(
+    seconds: float, period_ns: int, priority: int, cpu: int | None
+) -> dict[str, object]:
+    """The same real-time set-up and sleep-to-deadline loop with an empty tick: the
+    baseline the machine itself allows (run in its own process, beside nothing else)."""
+    rt = enter_realtime(priority, cpu)
+    stats = JitterStats(period_ns)
+    deadline = time.monotonic_ns() + period_ns
+    for _ in range(max(1, int(seconds * 1e9 / period_ns))):
+        now = sleep_until_ns(deadline)
+        stats.record(now)
+        deadline += period_ns
+        after = time.monotonic_ns()
+        if after > deadline:
+            stats.missed += 1
+            if after > deadline + period_ns:
+                deadline += (after - deadline) // period_ns * period_ns
+    leave_realtime()
+    return {"rt": rt.to_dict(), **stats.summary()}
