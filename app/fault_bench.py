@@ -39,6 +39,7 @@ from multiprocessing.connection import Connection
 from typing import Any
 
 from app.engine_host import EngineConfig, EngineError, EngineHandle, SessionSpec
+from drivers.serial.emulator import FAULTS as EMULATOR_FAULTS
 from engine.live.loop import FAULT_CODES, STATE_CODES
 
 STATE_NAMES = {v: k for k, v in STATE_CODES.items()}
@@ -49,34 +50,16 @@ _SEQ, _T, _SPEED_L, _SPEED_R, _MOTOR_L, _MOTOR_R, _STATE, _FAULT = 0, 1, 7, 8, 1
 _RUNNING = float(STATE_CODES["running"])
 _SAFE_STATES = (float(STATE_CODES["fault"]), float(STATE_CODES["estop"]))
 
+BOARD_FAULTS: tuple[str, ...] = EMULATOR_FAULTS
+"""Faults injected in the emulator (the others are injected in the engine or the app)."""
 FAULTS: tuple[str, ...] = (
-    "link_drop",
-    "silent",
-    "corrupt",
-    "truncate",
-    "replay",
-    "encoder_stuck",
-    "encoder_jump",
-    "limit_switch",
-    "estop",
+    *BOARD_FAULTS,
     "estop_command",
     "overrun_storm",
     "app_heartbeat_lost",
     "process_kill",
 )
 WIRE_FAULTS = ("corrupt", "truncate", "replay")
-BOARD_FAULTS = (
-    "link_drop",
-    "silent",
-    "corrupt",
-    "truncate",
-    "replay",
-    "encoder_stuck",
-    "encoder_jump",
-    "limit_switch",
-    "estop",
-)
-"""Faults injected in the emulator (the others are injected in the engine or the app)."""
 
 OBSERVE_SLACK_MS = 3.0
 """Added to every wall-clock bound: the bench polls telemetry every ~0.5 ms from another
