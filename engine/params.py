@@ -11,6 +11,7 @@ from __future__ import annotations
 
 import dataclasses
 import math
+from collections.abc import Mapping
 from dataclasses import dataclass, field
 from typing import Any, Literal, TypeVar
 
@@ -26,26 +27,35 @@ class ParamError(ValueError):
     """A parameter value outside its documented range; the message names the field."""
 
 
-def _p(default: float, unit: str, lo: float, hi: float, doc: str) -> Any:
+def ranged(default: float | None, unit: str, lo: float, hi: float, doc: str) -> Any:
+    """A dataclass field with its unit, allowed range and one line of documentation."""
     return field(default=default, metadata={"unit": unit, "min": lo, "max": hi, "doc": doc})
 
 
-def _validate(obj: object, prefix: str) -> None:
+def check_number(
+    name: str, value: object, meta: Mapping[str, Any], error: type[ValueError] = ParamError
+) -> float:
+    """``value`` as a float within ``meta``'s range, or ``error`` naming the field."""
+    if isinstance(value, bool) or not isinstance(value, (int, float)):
+        raise error(f"{name} must be a number, got {value!r}")
+    if not math.isfinite(value):
+        raise error(f"{name} must be finite, got {value!r}")
+    lo, hi = meta["min"], meta["max"]
+    if not lo <= value <= hi:
+        raise error(
+            f"{name} = {value:g} is out of range: allowed {lo:g} to {hi:g} {meta['unit']}".rstrip()
+        )
+    return float(value)
+
+
+def validate_ranges(obj: object, prefix: str, error: type[ValueError] = ParamError) -> None:
+    """Check every :func:`ranged` field of the dataclass ``obj``."""
     for f in dataclasses.fields(obj):  # type: ignore[arg-type]
-        meta = f.metadata
-        if "min" not in meta:
-            continue
-        value = getattr(obj, f.name)
-        name = f"{prefix}.{f.name}"
-        if isinstance(value, bool) or not isinstance(value, (int, float)):
-            raise ParamError(f"{name} must be a number, got {value!r}")
-        if not math.isfinite(value):
-            raise ParamError(f"{name} must be finite, got {value!r}")
-        lo, hi = meta["min"], meta["max"]
-        if not lo <= value <= hi:
-            raise ParamError(
-                f"{name} = {value:g} is out of range: allowed {lo:g} to {hi:g} {meta['unit']}"
-            )
+        if "min" in f.metadata:
+            check_number(f"{prefix}.{f.name}", getattr(obj, f.name), f.metadata, error)
+
+
+_p = ranged
 
 
 @dataclass(frozen=True)
@@ -67,7 +77,7 @@ class ChairParams:
     )
 
     def __post_init__(self) -> None:
-        _validate(self, "chair")
+        validate_ranges(self, "chair")
 
     @property
     def turning_inertia_kgm2(self) -> float:
@@ -94,7 +104,7 @@ class RigParams:
     )
 
     def __post_init__(self) -> None:
-        _validate(self, "rig")
+        validate_ranges(self, "rig")
 
     @property
     def rim_force_per_motor_torque_per_m(self) -> float:
@@ -147,7 +157,7 @@ class ControlParams:
     )
 
     def __post_init__(self) -> None:
-        _validate(self, "control")
+        validate_ranges(self, "control")
         if self.mode not in ("admittance", "paper"):
             raise ParamError(f"control.mode must be 'admittance' or 'paper', got {self.mode!r}")
         if self.controller not in ("pid", "lqr"):

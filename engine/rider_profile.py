@@ -15,10 +15,12 @@ from __future__ import annotations
 
 import dataclasses
 import json
-import math
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any, Literal
+
+from engine.params import check_number
+from engine.params import ranged as _p
 
 RIDERS_DIR = Path(__file__).with_name("riders")
 
@@ -28,10 +30,6 @@ _MODES = ("propel", "spin")
 
 class RiderError(ValueError):
     """A rider profile that cannot be used; the one-line message names the field or file."""
-
-
-def _p(default: float | None, unit: str, lo: float, hi: float, doc: str) -> Any:
-    return field(default=default, metadata={"unit": unit, "min": lo, "max": hi, "doc": doc})
 
 
 def _flag(default: bool, doc: str) -> Any:
@@ -149,16 +147,7 @@ class RiderProfile:
 
 
 def _number(name: str, value: object, meta: Any) -> float:
-    if isinstance(value, bool) or not isinstance(value, (int, float)):
-        raise RiderError(f"{name} must be a number, got {value!r}")
-    if not math.isfinite(value):
-        raise RiderError(f"{name} must be finite, got {value!r}")
-    lo, hi = meta["min"], meta["max"]
-    if not lo <= value <= hi:
-        raise RiderError(
-            f"{name} = {value:g} is out of range: allowed {lo:g} to {hi:g} {meta['unit']}".rstrip()
-        )
-    return float(value)
+    return check_number(name, value, meta, RiderError)
 
 
 _FIELD_NAMES = tuple(f.name for f in dataclasses.fields(RiderProfile))

@@ -17,7 +17,8 @@ from dataclasses import dataclass
 from enum import StrEnum
 from typing import Any, NamedTuple
 
-from engine.params import ParamError, _p, _validate
+from engine.params import ParamError, validate_ranges
+from engine.params import ranged as _p
 
 
 class FaultCode(StrEnum):
@@ -168,7 +169,7 @@ class SafetyLimits:
     )
 
     def __post_init__(self) -> None:
-        _validate(self, "safety")
+        validate_ranges(self, "safety")
         for name in _INT_FIELDS:
             value = getattr(self, name)
             if not isinstance(value, int) or isinstance(value, bool):
