@@ -111,6 +111,9 @@ def tanh_decay(value: float, decrement: float, width: float) -> float:
         return value
     u = abs(value) / width
     y = u - decrement / width
+    if u < 1e-4:
+        # sinh and asinh are the identity to u²/6 < 2e-9 here: a chair at rest.
+        return value * math.exp(-decrement / width)
     if u < 30.0:
         out = width * math.asinh(math.sinh(u) * math.exp(-decrement / width))
     elif y > 30.0:

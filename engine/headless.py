@@ -10,6 +10,7 @@ the fidelity figures compare the rendered wheel speeds against (DESIGN §4).
 
 from __future__ import annotations
 
+import gc
 import math
 import time
 from array import array
@@ -90,8 +91,10 @@ def run_rendered(
     """Run the rendered loop for ``duration_s`` of simulated time at the renderer's rate."""
     dt = renderer.dt_s
     n = round(duration_s / dt)
-    # One flat typed array, one extend per tick (16 appends cost three times as much);
+    # Typed arrays, one extend per tick (16 appends cost three times as much), in chunks
+    # of 4096 ticks so a long session never reallocates (and page-faults) one huge array;
     # pitch and roll are stored as sines and converted once at the end.
+    chunks: list[array[float]] = []
     flat = array("d")
     extend = flat.extend
     chair = renderer.chair
@@ -105,42 +108,59 @@ def run_rendered(
     obs_l = renderer.obs_left
     obs_r = renderer.obs_right
     every = max(1, n // 100)
-    wall0 = time.perf_counter()
-    for k in range(n):
-        t = k * dt
-        sensors = read(t)
-        command = update(sensors)
-        write(command)
-        speed_l, speed_r = driver.wheel_speed_mps
-        tau_l, tau_r = torque(
-            t, chair.x_m, chair.y_m, chair.heading_rad, speed_l, speed_r, chair.sin_pitch
-        )
-        push(tau_l, tau_r)
-        extend(
-            (
-                t,
-                chair.x_m,
-                chair.y_m,
-                chair.heading_rad,
-                chair.sin_pitch,
-                chair.sin_roll,
-                speed_l,
-                speed_r,
-                renderer.target_left_mps,
-                renderer.target_right_mps,
-                tau_l,
-                tau_r,
-                command[0],
-                command[1],
-                obs_l.hand_force_n,
-                obs_r.hand_force_n,
+    # As in the live loop, no cyclic garbage collection during the ticks: they create only
+    # short-lived tuples (freed by reference counting), while a collection would walk the
+    # terrain raster's hundred thousand node tuples again and again.
+    gc_enabled = gc.isenabled()
+    gc.disable()
+    try:
+        wall0 = time.perf_counter()
+        for k in range(n):
+            t = k * dt
+            sensors = read(t)
+            command = update(sensors)
+            write(command)
+            speed_l, speed_r = driver.wheel_speed_mps
+            tau_l, tau_r = torque(
+                t, chair.x_m, chair.y_m, chair.heading_rad, speed_l, speed_r, chair.sin_pitch
             )
-        )
-        if progress is not None and k % every == 0:
-            progress(k / n)
-    wall = time.perf_counter() - wall0
+            push(tau_l, tau_r)
+            extend(
+                (
+                    t,
+                    chair.x_m,
+                    chair.y_m,
+                    chair.heading_rad,
+                    chair.sin_pitch,
+                    chair.sin_roll,
+                    speed_l,
+                    speed_r,
+                    renderer.target_left_mps,
+                    renderer.target_right_mps,
+                    tau_l,
+                    tau_r,
+                    command[0],
+                    command[1],
+                    obs_l.hand_force_n,
+                    obs_r.hand_force_n,
+                )
+            )
+            if not (k + 1) & 4095:
+                chunks.append(flat)
+                flat = array("d")
+                extend = flat.extend
+            if progress is not None and k % every == 0:
+                progress(k / n)
+        wall = time.perf_counter() - wall0
+    finally:
+        if gc_enabled:
+            gc.enable()
+
     driver.safe_stop()
-    table = np.frombuffer(flat, dtype=np.float64).reshape(n, len(COLUMNS))
+    chunks.append(flat)
+    table = np.concatenate([np.frombuffer(c, dtype=np.float64) for c in chunks]).reshape(
+        n, len(COLUMNS)
+    )
     columns = {name: np.ascontiguousarray(table[:, i]) for i, (name, _) in enumerate(COLUMNS)}
     columns["pitch_rad"] = np.arcsin(columns["pitch_rad"])
     columns["roll_rad"] = np.arcsin(columns["roll_rad"])

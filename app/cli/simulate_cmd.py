@@ -89,13 +89,13 @@ def add_parser(sub: Any) -> None:
     p.add_argument("--json", action="store_true", help="one JSON object on stdout")
     p.set_defaults(func=run)
 
-    d = sub.add_parser("demo", help="a 60 s demo session on the mixed course, with its summary")
+    d = sub.add_parser("demo", help="a 30 s demo session on the mixed course, with its summary")
     d.add_argument("--json", action="store_true")
     d.set_defaults(
         func=run,
         scenario="mixed_course",
         rider=None,
-        duration=60.0,
+        duration=30.0,
         mode=None,
         controller=None,
         rate=None,
@@ -158,6 +158,11 @@ def write_csv(result: SimulationResult, path: Path) -> None:
 def print_summary(result: SimulationResult) -> None:
     s = result.summary()
     fid = s["fidelity"]
+    note = (
+        "Fidelity: the same hand-rim torques replayed open loop on the virtual chair alone. "
+        "On long routes with turns and slopes the unsteered replay drifts off the route, "
+        "so compare runs of 30 s or less there (README, Figures)."
+    )
     print_table(
         f"WheelSim — {s['scenario']} with rider '{s['rider']}' "
         f"({s['mode']}, {s['controller']}, {s['rate_hz']:g} Hz, seed {s['seed']})",
@@ -174,6 +179,7 @@ def print_summary(result: SimulationResult) -> None:
             ("end-position error", fid["end_position_error_m"], "m"),
         ],
     )
+    print(note)
     cal = result.calibration
     truth = result.truth
     print_table(
