@@ -105,7 +105,6 @@ class LiveLoop:
         self._hand_until_s = -1.0
         self._overrun = False
         self._t0_ns = 0
-        self._last_state = ""
         self._speed = (0.0, 0.0)
         """Encoder speed estimate [m/s] for the ticks the renderer does not run (a braking
         ramp needs the wheels' real speed, not 0)."""
@@ -304,7 +303,6 @@ class LiveLoop:
             self._home()
             return
         renderer = self.session.renderer
-        self._last_state = state
         self._update_speed(sensors)
         homing = state == "homing"
         if homing:
