@@ -112,7 +112,10 @@ def engine_main(cfg: EngineConfig, shm_name: str, conn: Connection) -> None:
         link = dict(getattr(driver, "stats", {}))  # the serial link's counters, if any
         conn.send({"done": True, "report": asdict(report), "rt": rt.to_dict(), "driver": link})
     except Exception as exc:  # reported to the parent, which shows it as one line
-        conn.send({"error": f"{exc.__class__.__name__}: {exc}"})
+        # Bad input (an unknown scenario, a missing port) reads as its own message; anything
+        # else is a bug and keeps its exception type.
+        user_error = isinstance(exc, (ValueError, OSError))
+        conn.send({"error": str(exc) if user_error else f"{exc.__class__.__name__}: {exc}"})
     finally:
         if driver is not None:
             driver.safe_stop()
