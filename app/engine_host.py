@@ -77,6 +77,25 @@ def _open_rig(cfg: EngineConfig, session: Any) -> Any:
     raise ValueError(f"unknown rig {cfg.rig!r}: sim or serial")
 
 
+def load_session_file(path: str) -> SessionSpec:
+    """A session file from the app: a JSON object with only SessionSpec's keys."""
+    doc = json.loads(Path(path).read_text())
+    known = {"scenario", "rider", "overrides", "seed"}
+    if not isinstance(doc, dict):
+        raise ValueError("session file: a JSON object is expected")
+    unknown = set(doc) - known
+    if unknown:
+        raise ValueError(f"session file: unknown keys {sorted(unknown)}; known {sorted(known)}")
+    spec = SessionSpec(**doc)
+    if not isinstance(spec.scenario, str) or not (
+        spec.rider is None or isinstance(spec.rider, str)
+    ):
+        raise ValueError("session file: scenario and rider must be names or paths")
+    if not isinstance(spec.seed, int) or not isinstance(spec.overrides, dict):
+        raise ValueError("session file: seed must be an integer and overrides an object")
+    return spec
+
+
 def engine_main(cfg: EngineConfig, shm_name: str, conn: Connection) -> None:
     """Entry point of the loop process."""
     from engine.live.loop import LiveLoop, make_supervisor
@@ -91,8 +110,7 @@ def engine_main(cfg: EngineConfig, shm_name: str, conn: Connection) -> None:
         supervisor = make_supervisor(session.params, 1.0 / cfg.rate_hz, actuators)
 
         def on_load(text: str) -> Any:
-            spec = SessionSpec(**json.loads(Path(text).read_text()))
-            return build_session(spec, cfg.rate_hz)
+            return build_session(load_session_file(text), cfg.rate_hz)
 
         loop = LiveLoop(
             driver,

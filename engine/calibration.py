@@ -174,8 +174,11 @@ def run_calibration(
     finally:
         driver.safe_stop()
     lag_s, limit_n = rig.motor_lag_s, rig.rim_force_limit_n
-    left = _identify("left", t, p_l, _applied_force(t, f_l, r_l, lag_s, limit_n))
-    right = _identify("right", t, p_r, _applied_force(t, f_r, r_r, lag_s, limit_n))
+    try:
+        left = _identify("left", t, p_l, _applied_force(t, f_l, r_l, lag_s, limit_n))
+        right = _identify("right", t, p_r, _applied_force(t, f_r, r_r, lag_s, limit_n))
+    except np.linalg.LinAlgError as exc:
+        raise CalibrationError(f"the sweep's data could not be fitted ({exc})") from None
     return CalibrationResult(left, right, float(t[-1] - t[0]))
 
 

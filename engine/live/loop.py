@@ -194,7 +194,7 @@ class LiveLoop:
             return False, "load: not supported by this engine"
         try:
             self.session = self.on_load(text)
-        except (ValueError, OSError) as exc:
+        except Exception as exc:  # untrusted input must never take the loop down
             return False, f"load failed: {exc}"
         return True, "loaded"
 
@@ -207,7 +207,15 @@ class LiveLoop:
             return (time.monotonic_ns() - t0) * 1e-9
 
         def abort() -> str:
-            return self._handle_commands(clock())
+            reason = self._handle_commands(clock())
+            if reason:
+                return reason
+            # The sweep moves the wheels: a lost app stops it, as it stops a session.
+            counter, beat_ns = self.channel.app_heartbeat()
+            limit = self.supervisor.limits.app_heartbeat_timeout_s
+            if counter > 0 and (time.monotonic_ns() - beat_ns) * 1e-9 > limit:
+                return "app heartbeat lost"
+            return ""
 
         try:
             cal = run_calibration(
