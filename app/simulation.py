@@ -10,7 +10,7 @@ from __future__ import annotations
 
 import time
 from collections.abc import Callable
-from dataclasses import dataclass
+from dataclasses import asdict, dataclass
 from typing import Any
 
 from drivers.sim import SimRigConfig, SimRigDriver
@@ -18,7 +18,6 @@ from engine.calibration import CalibrationResult, run_calibration
 from engine.chair import ChairState
 from engine.haptics import HapticRenderer
 from engine.headless import Fidelity, Recording, Reference, fidelity, run_reference, run_rendered
-from engine.observer import RimModel
 from engine.params import SimParams, params_to_dict
 from engine.rider import VirtualRider
 from engine.rider_profile import RiderProfile, profile_to_dict
@@ -42,13 +41,6 @@ def sim_rig_config(params: SimParams, seed: int) -> SimRigConfig:
         bearing_friction_n=rig.bearing_friction_n,
         viscous_friction_nspm=rig.viscous_friction_nspm,
         seed=seed,
-    )
-
-
-def rim_models(cal: CalibrationResult) -> tuple[RimModel, RimModel]:
-    return (
-        RimModel(cal.left.mass_kg, cal.left.coulomb_n, cal.left.viscous_nspm),
-        RimModel(cal.right.mass_kg, cal.right.coulomb_n, cal.right.viscous_nspm),
     )
 
 
@@ -140,7 +132,7 @@ def simulate(
     cal_wall = time.perf_counter() - t0
     # A fresh plant (same seed, same truth) at rest, as if the session starts after the sweep.
     driver = SimRigDriver(sim_rig_config(params, seed))
-    left, right = rim_models(cal)
+    left, right = cal.rim_models()
     renderer = HapticRenderer(params, scenario.terrain, left, right)
     virtual_rider = VirtualRider(rider, scenario.route_xy_m, seed)
     start = start_state(scenario)
@@ -166,16 +158,5 @@ def simulate(
         reference=ref,
         fidelity=fidelity(rec, ref),
         gains=renderer.gains_dict(),
-        truth={
-            "left": {
-                "mass_kg": truth.left.mass_kg,
-                "coulomb_n": truth.left.coulomb_n,
-                "viscous_nspm": truth.left.viscous_nspm,
-            },
-            "right": {
-                "mass_kg": truth.right.mass_kg,
-                "coulomb_n": truth.right.coulomb_n,
-                "viscous_nspm": truth.right.viscous_nspm,
-            },
-        },
+        truth={"left": asdict(truth.left), "right": asdict(truth.right)},
     )

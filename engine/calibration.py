@@ -49,6 +49,7 @@ import numpy as np
 import numpy.typing as npt
 
 from drivers.base import RigCommand, RigDriver
+from engine.observer import RimModel
 from engine.params import RigParams
 
 FloatArray = npt.NDArray[np.float64]
@@ -108,6 +109,13 @@ class CalibrationResult:
             "right": asdict(self.right),
             "duration_s": self.duration_s,
         }
+
+    def rim_models(self) -> tuple[RimModel, RimModel]:
+        """(left, right) rim models for the observer and the feedforward."""
+        return (
+            RimModel(self.left.mass_kg, self.left.coulomb_n, self.left.viscous_nspm),
+            RimModel(self.right.mass_kg, self.right.coulomb_n, self.right.viscous_nspm),
+        )
 
 
 class _SidePhases:

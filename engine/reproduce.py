@@ -311,10 +311,7 @@ def run_reproduction(
     cfg = ReproductionConfig() if cfg is None else cfg
     rate = params.control.rate_hz
     cal = run_calibration(make_driver(), params.rig, params.chair.wheel_radius_m, rate_hz=rate)
-    rims = (
-        RimModel(cal.left.mass_kg, cal.left.coulomb_n, cal.left.viscous_nspm),
-        RimModel(cal.right.mass_kg, cal.right.coulomb_n, cal.right.viscous_nspm),
-    )
+    rims = cal.rim_models()
     tests = paper_tests(cfg)
     runs = [(kind, test) for kind in CONTROLLERS for test in tests]
     traces: list[ResponseTrace] = []

@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import argparse
+from dataclasses import asdict
 from typing import Any
 
 from app.cli.output import print_json, print_table
@@ -30,10 +31,7 @@ def run(args: argparse.Namespace) -> int:
     if args.json:
         out = cal.to_dict()
         out["seed"] = args.seed
-        out["sim_rig_truth"] = {
-            side: {"mass_kg": t.mass_kg, "coulomb_n": t.coulomb_n, "viscous_nspm": t.viscous_nspm}
-            for side, t in truths.items()
-        }
+        out["sim_rig_truth"] = {side: asdict(t) for side, t in truths.items()}
         print_json(out)
         return 0
     rows = []

@@ -22,7 +22,6 @@ from engine.chair import ChairState
 from engine.haptics import HapticRenderer
 from engine.live.channel import Channel, EngineStatus
 from engine.live.rtsched import JitterStats, sleep_until_ns
-from engine.observer import RimModel
 from engine.params import SimParams
 from engine.rider import VirtualRider
 from engine.safety_limits import FaultCode, SafetyLimits
@@ -234,8 +233,7 @@ class LiveLoop:
             self.calibration_error = str(exc)
             self._resume_clock(clock())
             return
-        left = RimModel(cal.left.mass_kg, cal.left.coulomb_n, cal.left.viscous_nspm)
-        right = RimModel(cal.right.mass_kg, cal.right.coulomb_n, cal.right.viscous_nspm)
+        left, right = cal.rim_models()
         session.renderer = HapticRenderer(session.params, session.scenario.terrain, left, right)
         session.calibration = cal.to_dict()
         # ``homed`` follows once the platform is on its zero sensors (see _tick); a rig
