@@ -1,0 +1,1 @@
+"""Long-lived parts of the web app: engine host task, recorder, event bus, audit."""
