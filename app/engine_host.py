@@ -15,6 +15,8 @@ from __future__ import annotations
 import contextlib
 import json
 import multiprocessing as mp
+import os
+import signal
 import time
 from dataclasses import asdict, dataclass, field
 from multiprocessing.connection import Connection
@@ -96,7 +98,7 @@ def load_session_file(path: str) -> SessionSpec:
     return spec
 
 
-def engine_main(cfg: EngineConfig, shm_name: str, conn: Connection) -> None:
+def engine_main(cfg: EngineConfig, shm_name: str, conn: Connection, parent_pid: int = 0) -> None:
     """Entry point of the loop process."""
     from engine.live.loop import LiveLoop, make_supervisor
     from engine.live.rtsched import enter_realtime, leave_realtime
@@ -121,6 +123,11 @@ def engine_main(cfg: EngineConfig, shm_name: str, conn: Connection) -> None:
             on_load=on_load,
             test_hooks=cfg.test_hooks,
         )
+        loop.parent_pid = parent_pid
+        # SIGTERM (EngineHandle.kill, systemd) ends the loop at the next tick through the
+        # normal path: safe_stop below, final report to the parent. Only a flag is set here;
+        # raising from a signal handler mid-tick could leave the driver half-written.
+        signal.signal(signal.SIGTERM, lambda _sig, _frame: loop.request_stop("SIGTERM"))
         rt = enter_realtime(cfg.rt_priority, cfg.cpu)
         loop.rt_fifo = rt.sched_fifo
         loop.rt_locked = rt.memory_locked
@@ -128,7 +135,8 @@ def engine_main(cfg: EngineConfig, shm_name: str, conn: Connection) -> None:
         report = loop.run(cfg.max_seconds)
         leave_realtime()
         link = dict(getattr(driver, "stats", {}))  # the serial link's counters, if any
-        conn.send({"done": True, "report": asdict(report), "rt": rt.to_dict(), "driver": link})
+        done = {"done": True, "report": asdict(report), "rt": rt.to_dict(), "driver": link}
+        conn.send(done | {"exit_reason": loop.exit_reason})
     except Exception as exc:  # reported to the parent, which shows it as one line
         # Bad input (an unknown scenario, a missing port) reads as its own message; anything
         # else is a bug and keeps its exception type.
@@ -155,7 +163,9 @@ class EngineHandle:
         ctx = mp.get_context("spawn")
         self._conn, child_conn = ctx.Pipe()
         self.process = ctx.Process(
-            target=engine_main, args=(cfg, self.channel.name, child_conn), daemon=True
+            target=engine_main,
+            args=(cfg, self.channel.name, child_conn, os.getpid()),
+            daemon=True,
         )
         self.rt: dict[str, Any] = {}
         self.final: dict[str, Any] = {}

@@ -12,6 +12,7 @@ in the homing state, never in a running tick.
 from __future__ import annotations
 
 import math
+import os
 import time
 from collections.abc import Callable
 from dataclasses import dataclass, field
@@ -39,6 +40,9 @@ FAULT_CODES: dict[str, int] = {code.value: i + 1 for i, code in enumerate(FaultC
 HAND_COMMAND_MAX_S = 0.5
 """A keyboard push holds for at most this long: a lost key-up cannot keep a motor going."""
 HAND_COMMAND_MAX_NM = 60.0
+ORPHAN_EXIT_S = (2.0, 10.0)
+"""With the app process gone: leave once the motors are safe and ≥ 2 s have passed (the
+heartbeat timeout has braked the rollers by then), at the latest after 10 s."""
 TEST_STALL_MAX_TICKS = 10_000
 TEST_STALL_MAX_MS = 20.0
 
@@ -116,6 +120,16 @@ class LiveLoop:
         """Accept ``test_stall`` (fault-injection benches and tests only; off by default)."""
         self._stall_ticks = 0
         self._stall_ns = 0
+        self.parent_pid = 0
+        """The app's pid: when it dies (even by SIGKILL) the loop stops the motors and ends,
+        rather than living on as an orphan that holds the rig and real-time priority."""
+        self._orphan_t_s: float | None = None
+        self.exit_reason = ""
+
+    def request_stop(self, reason: str) -> None:
+        """Async-signal-safe: only sets flags; the loop ends after the current tick."""
+        self.exit_reason = reason
+        self.running = False
 
     # -- commands ------------------------------------------------------------------------
     def _handle_commands(self, t_s: float) -> str:
@@ -209,6 +223,8 @@ class LiveLoop:
             reason = self._handle_commands(clock())
             if reason:
                 return reason
+            if not self.running:  # SIGTERM during the sweep
+                return self.exit_reason or "stopping"
             # The sweep moves the wheels: a lost app stops it, as it stops a session.
             counter, beat_ns = self.channel.app_heartbeat()
             limit = self.supervisor.limits.app_heartbeat_timeout_s
@@ -291,6 +307,8 @@ class LiveLoop:
                 self._overrun = False
             if tick % 10 == 0:
                 self._publish_status(tick, self._phys_t_s)
+                if self.parent_pid and tick % 100 == 0 and self._orphaned(self._phys_t_s):
+                    break
             if end_ns is not None and now >= end_ns:
                 break
         self.driver.safe_stop()
@@ -298,6 +316,20 @@ class LiveLoop:
         return LoopReport(
             tick, stats.missed, stats.summary(), max_run, self.commands, self.rejected
         )
+
+    def _orphaned(self, t_s: float) -> bool:
+        """True once the app is gone and it is time to leave (see ORPHAN_EXIT_S)."""
+        if os.getppid() == self.parent_pid:
+            return False
+        if self._orphan_t_s is None:
+            self._orphan_t_s = t_s
+            self.supervisor.events.append((t_s, "fault", "app process gone"))
+        waited = t_s - self._orphan_t_s
+        moving = self.supervisor.state in ("running", "paused", "homing")
+        if waited >= ORPHAN_EXIT_S[1] or (waited >= ORPHAN_EXIT_S[0] and not moving):
+            self.exit_reason = "app process gone"
+            return True
+        return False
 
     def _tick(self, t_s: float, now_ns: int) -> None:
         driver = self.driver
