@@ -16,6 +16,7 @@ from app.cli import (
     bench_cmd,
     calibrate_cmd,
     catalog_cmd,
+    db_cmd,
     emulator_cmd,
     engine_cmd,
     reproduce_cmd,
@@ -36,6 +37,7 @@ COMMANDS = (
     reproduce_cmd,
     emulator_cmd,
     engine_cmd,
+    db_cmd,
 )
 
 
