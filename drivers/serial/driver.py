@@ -310,8 +310,15 @@ class SerialRigDriver:
                 enable |= EN_ACTUATORS
         self._send(left, right, setpoints, enable)
 
-    def _send(self, left: float, right: float, setpoints: tuple[float, ...], enable: int) -> None:
-        if self._closed or self._port_error:
+    def _send(
+        self,
+        left: float,
+        right: float,
+        setpoints: tuple[float, ...],
+        enable: int,
+        even_after_error: bool = False,
+    ) -> None:
+        if self._closed or (self._port_error and not even_after_error):
             return
         beat_ms = int(self._clock() * 1000.0) % SEQ_MODULUS
         frame = encode_command(self._next_seq(), left, right, setpoints, enable, beat_ms)
@@ -324,9 +331,12 @@ class SerialRigDriver:
                 self._port_error = f"port_error: {exc}"
 
     def safe_stop(self) -> None:
-        """Send bridges-off, actuators-hold at once; idempotent and never raises."""
+        """Send bridges-off, actuators-hold at once; idempotent and never raises.
+
+        Tried even after a port error: a failed read does not mean the write path is gone,
+        and a motors-off frame that gets through beats waiting for the board's watchdog."""
         try:
-            self._send(0.0, 0.0, (), 0)
+            self._send(0.0, 0.0, (), 0, even_after_error=True)
         except Exception:  # the port may be gone; the board watchdog covers that case
             self._counts["write_errors"] += 1
 

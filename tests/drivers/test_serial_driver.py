@@ -13,6 +13,7 @@ from drivers import driver_names, open_driver
 from drivers.base import RigCommand
 from drivers.serial import BoardEmulator, SerialLinkError, SerialRigDriver
 from drivers.serial.board import STROKE_M
+from drivers.serial.protocol import Command, decode_frame
 
 
 @pytest.fixture
@@ -104,3 +105,39 @@ def test_safe_stop_and_close_never_raise_when_the_port_is_gone(emu: BoardEmulato
     d.close()
     d.close()
     d.safe_stop()
+
+
+def test_safe_stop_still_sends_motors_off_after_a_read_error(emu: BoardEmulator) -> None:
+    d = SerialRigDriver(emu.path)
+    try:
+        settle(d, RigCommand(1.0, 1.0), 3)
+        real = d._port
+        written: list[bytes] = []
+
+        class ReadBroken:
+            """The port's read side fails (a flaky adapter); its write side still works."""
+
+            in_waiting = 1
+
+            def read(self, *_a: object) -> bytes:
+                raise OSError("read failed")
+
+            def write(self, frame: bytes) -> int:
+                written.append(bytes(frame))
+                return int(real.write(frame))
+
+            def __getattr__(self, name: str) -> object:
+                return getattr(real, name)
+
+        d._port = ReadBroken()
+        assert d.read(0.0).fault == "port_error"
+        d.write(RigCommand(1.0, 1.0))
+        assert written == [], "ordinary commands stop after a port error"
+        d.safe_stop()
+        assert len(written) == 1, "the motors-off frame must still be tried"
+        off = decode_frame(written[0].rstrip(b"\x00"))
+        assert isinstance(off, Command)
+        assert (off.enable, off.torque_left_nm, off.torque_right_nm) == (0, 0.0, 0.0)
+        d._port = real
+    finally:
+        d.close()
