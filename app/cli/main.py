@@ -21,6 +21,7 @@ from app.cli import (
     engine_cmd,
     reproduce_cmd,
     simulate_cmd,
+    user_cmd,
 )
 from app.cli.errors import EXIT_USAGE, UsageError
 from app.engine_host import EngineError
@@ -38,6 +39,7 @@ COMMANDS = (
     emulator_cmd,
     engine_cmd,
     db_cmd,
+    user_cmd,
 )
 
 
