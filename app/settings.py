@@ -44,6 +44,8 @@ class Settings(BaseSettings):
     live_rate_hz: float = Field(50.0, ge=1.0, le=200.0)
     viewer: bool = True
     """Start the viser 3-D view (loopback only)."""
+    demo: bool = False
+    """Quick start: a demo patient and a virtual-rider session that starts at once."""
     viewer_port: int = Field(0, ge=0, le=65535)
     """0 picks a free port."""
 

@@ -60,9 +60,7 @@ def _url(args: argparse.Namespace) -> str:
         from app.settings import Settings
 
         try:
-            # Fields come from the environment; mypy, without pydantic's plugin, reads
-            # Field(1000.0, ...) positional defaults as required arguments.
-            url = Settings().database_url  # type: ignore[call-arg]
+            url = Settings().database_url
         except ValidationError as exc:
             first = exc.errors()[0]
             where = ".".join(str(p) for p in first["loc"])

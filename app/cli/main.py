@@ -20,6 +20,7 @@ from app.cli import (
     emulator_cmd,
     engine_cmd,
     reproduce_cmd,
+    serve_cmd,
     simulate_cmd,
     user_cmd,
 )
@@ -39,6 +40,7 @@ COMMANDS = (
     emulator_cmd,
     engine_cmd,
     db_cmd,
+    serve_cmd,
     user_cmd,
 )
 

@@ -1,0 +1,97 @@
+"""``wheelsim serve``: the clinic web app (one uvicorn worker) with the engine on the rig.
+
+With ``--demo`` (the Quick start) it also brings the database schema up to date, creates
+the demo clinician with a fresh one-time password and prints it, and starts a session with
+a virtual rider so the rig moves at once. Without it, the database must already be at the
+current schema (``wheelsim db upgrade``) and users exist (``wheelsim user add``).
+"""
+
+from __future__ import annotations
+
+import argparse
+import sys
+from pathlib import Path
+from typing import Any
+
+from pydantic import ValidationError
+
+from app.cli.errors import UsageError
+
+
+def add_parser(sub: Any) -> None:
+    p = sub.add_parser("serve", help="run the clinic web app and the engine")
+    p.add_argument("--host", default="127.0.0.1", help="bind address (default loopback only)")
+    p.add_argument("--port", type=int, default=8000)
+    p.add_argument("--rig", choices=["sim", "serial", "none"], default="sim")
+    p.add_argument("--serial-port", metavar="URL", help="serial port or pyserial URL")
+    p.add_argument("--rate", type=float, default=1000.0, metavar="HZ", help="loop rate")
+    p.add_argument("--db", metavar="URL", help="SQLAlchemy URL (default SQLite in --data-dir)")
+    p.add_argument("--data-dir", type=Path, help="default ~/.local/share/wheelsim")
+    p.add_argument("--demo", action="store_true", help="Quick start: demo login and session")
+    p.add_argument("--no-viewer", action="store_true", help="do not start the 3-D view")
+    p.set_defaults(func=run)
+
+
+def settings_from(args: argparse.Namespace) -> Any:
+    from app.settings import Settings
+
+    values: dict[str, Any] = {
+        "host": args.host,
+        "port": args.port,
+        "rig": args.rig,
+        "serial_port": args.serial_port,
+        "rate_hz": args.rate,
+        "demo": args.demo,
+        "viewer": not args.no_viewer,
+    }
+    if args.db:
+        values["db_url"] = args.db
+    if args.data_dir:
+        values["data_dir"] = args.data_dir
+    try:
+        return Settings(**values)
+    except ValidationError as exc:
+        err = exc.errors()[0]
+        field = ".".join(str(x) for x in err["loc"])
+        raise UsageError(f"{field}: {err['msg']}") from None
+
+
+def run(args: argparse.Namespace) -> int:
+    import uvicorn
+
+    from app.db.engine import make_engine
+    from app.db.migrate import SchemaOutOfDate, upgrade
+    from app.web import build_services, create_app
+
+    settings = settings_from(args)
+    if settings.rig == "serial" and not settings.serial_port:
+        raise UsageError("--rig serial needs --serial-port URL")
+    if settings.demo:
+        upgrade(settings.database_url)
+    try:
+        services = build_services(settings)
+    except SchemaOutOfDate as exc:
+        raise UsageError(str(exc)) from None
+    if settings.demo:
+        from app.services.demo import DEMO_USER, ensure_demo_clinician
+
+        with services.session_factory() as db:
+            password = ensure_demo_clinician(db)
+        url = f"http://{settings.host}:{settings.port}"
+        sys.stdout.write(
+            "\n"
+            f"  WheelSim is starting on the simulated rig: {url}\n"
+            f"  API documentation:  {url}/docs\n"
+            f"  Demo clinician:     {DEMO_USER}\n"
+            f"  One-time password:  {password}   (new at every --demo start)\n"
+            f"  Database:           {make_engine(settings.database_url).url}\n"
+            "  A demo session with a virtual rider starts once the rig has calibrated.\n\n"
+        )
+        sys.stdout.flush()
+    app = create_app(settings, services)
+    config = uvicorn.Config(
+        app, host=settings.host, port=settings.port, workers=1, log_level="info", lifespan="on"
+    )
+    server = uvicorn.Server(config)
+    server.run()
+    return 0

@@ -1,0 +1,146 @@
+"""The clinic web app: ``create_app(settings)`` builds the FastAPI app and its lifespan.
+
+Start-up, in order: the database (refusing an out-of-date schema), the built-in scenarios,
+sessions a killed server left running marked interrupted, the engine process, the
+recorder draining its telemetry ring, and (issue 5) the 3-D view. Shutdown reverses it:
+a running session is marked interrupted, the recorder flushes, the engine stops the motors
+and exits. One uvicorn worker: the engine, the recorder and the rig are singular.
+"""
+
+from __future__ import annotations
+
+import asyncio
+import logging
+from collections.abc import AsyncIterator
+from contextlib import asynccontextmanager
+from pathlib import Path
+
+from fastapi import FastAPI
+from fastapi.staticfiles import StaticFiles
+
+from app.api.routes import auth, control, health, live, patients, scenarios, sessions, users
+from app.db.engine import make_engine, make_session_factory
+from app.security.csrf import CSRFMiddleware
+from app.security.ratelimit import LoginRateLimiter
+from app.services.container import Services
+from app.services.events import EventBus
+from app.services.scenarios import sync_builtins
+from app.services.session_control import SessionController
+from app.settings import Settings
+
+log = logging.getLogger(__name__)
+STATIC_DIR = Path(__file__).resolve().parents[1] / "static"
+
+DESCRIPTION = """\
+The clinic API of WheelSim: patients and their wheelchairs, scenarios (routes), sessions
+(scheduling and control of the roller rig), telemetry at the full loop rate, events, an
+audit log, and a live WebSocket.
+
+**Sign in** with `POST /api/auth/login` (sets an HttpOnly cookie; send the returned
+`csrf_token` as `X-CSRF-Token` on every state-changing request), or use a bearer token
+from `POST /api/auth/tokens` (`Authorization: Bearer …`, no CSRF header needed).
+Roles: *observer* reads (and may press E-STOP), *clinician* also changes data and runs
+sessions, *admin* also manages users. Units are SI and named in every field.
+"""
+
+
+def build_services(settings: Settings) -> Services:
+    from app.db.migrate import check_schema
+
+    engine = make_engine(settings.database_url)
+    check_schema(engine)  # refuses to start on an out-of-date schema (SchemaOutOfDate)
+    services = Services(
+        settings=settings,
+        session_factory=make_session_factory(engine),
+        bus=EventBus(),
+        login_limiter=LoginRateLimiter(settings.login_attempts_per_minute),
+    )
+    services.extras["db_engine"] = engine
+    return services
+
+
+async def _start_runtime(services: Services) -> None:
+    from app.services.engine_service import EngineService, engine_config
+    from app.services.recorder import SessionRecorder, mark_interrupted
+
+    settings = services.settings
+    with services.session_factory() as db:
+        sync_builtins(db)
+    interrupted = mark_interrupted(services.session_factory)
+    if interrupted:
+        log.warning("sessions left running by a stopped server marked interrupted: %s", interrupted)
+    services.bus.bind(asyncio.get_running_loop())
+    controller = SessionController(services)
+    services.extras["controller"] = controller
+    if settings.rig != "none":
+        engine = EngineService(
+            engine_config(settings.rig, settings.serial_port, settings.rate_hz),
+            on_death=controller.engine_died,
+        )
+        await engine.start()
+        services.engine = engine
+        services.recorder = SessionRecorder(
+            lambda: engine.channel,  # a restarted engine brings a new channel
+            services.session_factory,
+            bus=services.bus,
+            flush_s=settings.recorder_flush_s,
+        )
+        services.recorder.start()
+        if settings.demo:
+            await _start_demo_session(services, controller)
+
+
+async def _start_demo_session(services: Services, controller: SessionController) -> None:
+    from sqlalchemy import select
+
+    from app.db.models import TrainingSession, User
+    from app.services.demo import DEMO_USER, ensure_demo_session
+
+    with services.session_factory() as db:
+        session_id = ensure_demo_session(db)
+        user = db.scalar(select(User).where(User.username == DEMO_USER))
+        row = db.get(TrainingSession, session_id)
+        if user is None or row is None:
+            return
+        await controller.start(db, row, user, None)
+    log.info("demo session %s started (virtual rider 'steady' on mixed_course)", session_id)
+
+
+async def _stop_runtime(services: Services) -> None:
+    controller = services.extras.get("controller")
+    if controller is not None:
+        await controller.shutdown()
+    if services.recorder is not None:
+        await asyncio.to_thread(services.recorder.stop)
+    if services.engine is not None:
+        await services.engine.stop()
+    engine = services.extras.get("db_engine")
+    if engine is not None:
+        engine.dispose()
+
+
+def create_app(settings: Settings | None = None, services: Services | None = None) -> FastAPI:
+    settings = settings or Settings()
+    services = services or build_services(settings)
+
+    @asynccontextmanager
+    async def lifespan(app: FastAPI) -> AsyncIterator[None]:
+        await _start_runtime(services)
+        try:
+            yield
+        finally:
+            await _stop_runtime(services)
+
+    app = FastAPI(
+        title="WheelSim clinic API",
+        version="0.1.0",
+        description=DESCRIPTION,
+        lifespan=lifespan,
+    )
+    app.state.services = services
+    app.add_middleware(CSRFMiddleware)
+    for module in (auth, users, patients, scenarios, sessions, control, health, live):
+        app.include_router(module.router)
+    if (STATIC_DIR / "index.html").is_file():
+        app.mount("/", StaticFiles(directory=STATIC_DIR, html=True), name="static")
+    return app
