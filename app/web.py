@@ -69,6 +69,8 @@ async def _start_runtime(services: Services) -> None:
     interrupted = mark_interrupted(services.session_factory)
     if interrupted:
         log.warning("sessions left running by a stopped server marked interrupted: %s", interrupted)
+    if services.bus is None:
+        services.bus = EventBus()
     services.bus.bind(asyncio.get_running_loop())
     controller = SessionController(services)
     services.extras["controller"] = controller
