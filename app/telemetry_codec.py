@@ -1,0 +1,152 @@
+"""Telemetry chunks as bytes: runs of consecutive 1 kHz samples packed for the database.
+
+A chunk is an ``n × 23`` array of rows ``(seq, *TELEMETRY_FIELDS)`` whose ``seq`` runs
+without a gap (:func:`split_contiguous` cuts a drained batch at its gaps). Version 1 of the
+blob is a little-endian header ``<BBIq`` — format version, field count (22), sample count
+``n``, seq of the first sample — then one zlib stream of, in this order:
+
+- ``t_s``: float64, **bit-exact**: the first value's 64-bit pattern, then the differences
+  of successive patterns (a steady tick clock makes them all but constant);
+- the 19 physical fields: **float32** (relative precision 2⁻²⁴ ≈ 6·10⁻⁸ — 6 µm at 100 m,
+  60 nm/s at 1 m/s; NaN and ±inf kept, magnitudes beyond 3.4·10³⁸ become ±inf), column by
+  column, each as the zigzag-coded differences of successive 32-bit patterns (a smooth
+  signal differs little from one tick to the next);
+- ``state`` and ``fault``: int8, exact (codes outside −128…127 are refused).
+
+Every multi-byte plane is byte-shuffled (all first bytes, then all second bytes, …): the
+slowly changing high bytes then form long runs that zlib compresses well. On simulated
+sessions this is ~34 bytes a sample against 184 as float64 rows. Decoding returns float64.
+"""
+
+from __future__ import annotations
+
+import struct
+import zlib
+from typing import Any
+
+import numpy as np
+from numpy.typing import NDArray
+
+from engine.live.channel import TELEMETRY_FIELDS
+
+FloatArray = NDArray[np.float64]
+
+FORMAT_VERSION = 1
+COLUMNS: tuple[str, ...] = ("seq", *TELEMETRY_FIELDS)
+"""The columns of an encoded or decoded chunk, in order."""
+N_COLUMNS = len(COLUMNS)
+T_COLUMN = COLUMNS.index("t_s")
+CODE_COLUMNS: tuple[int, ...] = (COLUMNS.index("state"), COLUMNS.index("fault"))
+PHYSICAL_COLUMNS: tuple[int, ...] = tuple(
+    i for i in range(N_COLUMNS) if i not in (0, T_COLUMN, *CODE_COLUMNS)
+)
+MAX_SAMPLES = 10_000_000
+"""A larger count in a header is taken as corruption (it would need gigabytes to decode)."""
+ZLIB_LEVEL = 6
+
+_HEADER = struct.Struct("<BBIq")
+_BYTES_PER_SAMPLE = 8 + 4 * len(PHYSICAL_COLUMNS) + len(CODE_COLUMNS)
+
+
+def _shuffle(plane: NDArray[np.generic]) -> bytes:
+    """Byte planes of a 2-D array, column-major: column 0's first bytes, its second, …"""
+    n, k = plane.shape
+    raw = np.ascontiguousarray(plane).view(np.uint8).reshape(n, k, plane.itemsize)
+    return raw.transpose(1, 2, 0).tobytes()
+
+
+def _unshuffle(raw: bytes, n: int, k: int, dtype: type[np.unsignedinteger[Any]]) -> NDArray[Any]:
+    size = np.dtype(dtype).itemsize
+    planes = np.frombuffer(raw, dtype=np.uint8).reshape(k, size, n)
+    return np.ascontiguousarray(planes.transpose(2, 0, 1)).view(dtype).reshape(n, k)
+
+
+def split_contiguous(rows: FloatArray) -> list[FloatArray]:
+    """Cut rows ``(seq, *fields)`` wherever ``seq`` does not step by exactly one."""
+    if len(rows) == 0:
+        return []
+    breaks = np.flatnonzero(np.diff(rows[:, 0]) != 1.0) + 1
+    return [part for part in np.split(rows, breaks) if len(part)]
+
+
+def encode_chunk(rows: FloatArray) -> bytes:
+    """Pack ``n ≥ 1`` rows ``(seq, *TELEMETRY_FIELDS)`` with consecutive ``seq``.
+
+    Raises ``ValueError`` on a wrong shape, a gap in ``seq`` or a state/fault code that is
+    not an integer in −128…127.
+    """
+    rows = np.asarray(rows, dtype=np.float64)
+    if rows.ndim != 2 or rows.shape[1] != N_COLUMNS:
+        raise ValueError(f"telemetry chunk must be n × {N_COLUMNS}, got shape {rows.shape}")
+    n = len(rows)
+    if not 1 <= n <= MAX_SAMPLES:
+        raise ValueError(f"telemetry chunk must hold 1 to {MAX_SAMPLES} samples, got {n}")
+    seq_first = rows[0, 0]
+    if not (np.isfinite(seq_first) and seq_first == int(seq_first)):
+        raise ValueError(f"telemetry seq must be an integer, got {seq_first!r}")
+    if not np.array_equal(rows[:, 0], seq_first + np.arange(n, dtype=np.float64)):
+        raise ValueError("telemetry chunk seq is not contiguous: split it at the gaps first")
+    codes = rows[:, CODE_COLUMNS]
+    if not np.all((codes == np.round(codes)) & (codes >= -128) & (codes <= 127)):
+        raise ValueError("telemetry state/fault codes must be integers in -128…127")
+
+    t_bits = np.ascontiguousarray(rows[:, T_COLUMN]).view(np.uint64)
+    t_delta = np.diff(t_bits, prepend=np.uint64(0))  # wraps modulo 2⁶⁴: exact both ways
+    with np.errstate(over="ignore"):
+        physical = rows[:, PHYSICAL_COLUMNS].astype(np.float32)
+    bits = physical.view(np.uint32)
+    delta = np.diff(bits, axis=0, prepend=np.zeros((1, bits.shape[1]), np.uint32))
+    signed = delta.view(np.int32)
+    zigzag = ((signed << 1) ^ (signed >> 31)).view(np.uint32)
+    body = b"".join(
+        (
+            _shuffle(t_delta.reshape(n, 1)),
+            _shuffle(zigzag),
+            np.ascontiguousarray(codes.T).astype(np.int8).tobytes(),
+        )
+    )
+    header = _HEADER.pack(FORMAT_VERSION, len(TELEMETRY_FIELDS), n, int(seq_first))
+    return header + zlib.compress(body, ZLIB_LEVEL)
+
+
+def decode_chunk(blob: bytes) -> FloatArray:
+    """Unpack a blob of :func:`encode_chunk` into an ``n × 23`` float64 array.
+
+    Raises ``ValueError`` naming what is wrong for a blob that is not a version-1 chunk.
+    """
+    if len(blob) < _HEADER.size:
+        raise ValueError(f"telemetry blob too short: {len(blob)} bytes")
+    version, fields, n, seq_first = _HEADER.unpack_from(blob, 0)
+    if version != FORMAT_VERSION:
+        raise ValueError(
+            f"telemetry blob format {version} is not supported (only {FORMAT_VERSION})"
+        )
+    if fields != len(TELEMETRY_FIELDS):
+        raise ValueError(f"telemetry blob has {fields} fields, expected {len(TELEMETRY_FIELDS)}")
+    if not 1 <= n <= MAX_SAMPLES:
+        raise ValueError(f"telemetry blob claims {n} samples (allowed 1 to {MAX_SAMPLES})")
+    expected = n * _BYTES_PER_SAMPLE
+    inflater = zlib.decompressobj()
+    try:
+        body = inflater.decompress(memoryview(blob)[_HEADER.size :], expected + 1)
+    except zlib.error as exc:
+        raise ValueError(f"telemetry blob is corrupt: {exc}") from None
+    complete = inflater.eof and not inflater.unconsumed_tail and not inflater.unused_data
+    if len(body) != expected or not complete:
+        raise ValueError(f"telemetry blob body does not hold {n} samples")
+
+    k = len(PHYSICAL_COLUMNS)
+    t_end = 8 * n
+    p_end = t_end + 4 * k * n
+    t_bits = np.cumsum(_unshuffle(body[:t_end], n, 1, np.uint64)[:, 0], dtype=np.uint64)
+    zigzag = _unshuffle(body[t_end:p_end], n, k, np.uint32)
+    delta = (zigzag >> np.uint32(1)) ^ (-(zigzag & np.uint32(1))).astype(np.uint32)
+    bits = np.cumsum(delta, axis=0, dtype=np.uint32)
+    codes = np.frombuffer(body[p_end:], dtype=np.int8).reshape(len(CODE_COLUMNS), n)
+
+    out = np.empty((n, N_COLUMNS), dtype=np.float64)
+    out[:, 0] = seq_first + np.arange(n, dtype=np.float64)
+    out[:, T_COLUMN] = t_bits.view(np.float64)
+    out[:, PHYSICAL_COLUMNS] = bits.view(np.float32)
+    out[:, CODE_COLUMNS] = codes.T
+    return out
