@@ -47,6 +47,17 @@ def add_parser(sub: Any) -> None:
 
     engine_cmd.add_bench_parser(bsub)
     faults_cmd.add_bench_parser(bsub)
+    t = bsub.add_parser("telemetry", help="recording: bytes per sample, insert rate, CSV export")
+    t.add_argument("--minutes", type=float, default=10.0, help="session length recorded (10)")
+    t.add_argument("--repeat", type=int, default=3, help="CSV export runs, median (3)")
+    t.add_argument("--json", action="store_true")
+    t.set_defaults(func=run_telemetry)
+
+
+def run_telemetry(args: argparse.Namespace) -> int:
+    from app.bench_telemetry import run  # imports the database and pyarrow only when asked
+
+    return run(args)
 
 
 def run_fidelity(args: argparse.Namespace) -> int:
