@@ -235,8 +235,8 @@ class SessionRecorder:
             return False
         if self._bus is not None:
             for b in batches:
-                for ev in b.events:
-                    self._bus.publish({"type": "event", **ev})
+                for ev in b.events:  # JSON-ready: the live WebSocket sends them as they are
+                    self._bus.publish({"type": "event", **ev, "at": ev["at"].isoformat()})
         with self._lock:
             return not self._pending
 

@@ -3,6 +3,7 @@ events at the right session times, nothing kept while detached, retries after DB
 
 from __future__ import annotations
 
+import json
 import time
 from pathlib import Path
 from typing import Any
@@ -15,8 +16,9 @@ from sqlalchemy.orm import Session, sessionmaker
 from app.db.models import SessionEvent, TelemetryChunk, TrainingSession
 from app.services.recorder import SessionRecorder, mark_interrupted
 from app.telemetry_codec import decode_chunk
+from engine.live.channel import Channel
 from engine.live.loop import FAULT_CODES, STATE_CODES
-from tests.app.telemetry_rows import T0_S, FakeRing, add_session, make_db
+from tests.app.telemetry_rows import T0_S, FakeRing, add_session, make_db, row
 
 READY, RUNNING, FAULT = STATE_CODES["ready"], STATE_CODES["running"], STATE_CODES["fault"]
 TORQUE = FAULT_CODES["torque_limit"]
@@ -128,6 +130,7 @@ def test_state_and_fault_changes_are_events_at_session_times(db: sessionmaker[Se
     ]
     assert bus.events[3]["message"] == "fault: torque_limit"
     assert bus.events[3]["type"] == "event"
+    assert json.loads(json.dumps(bus.events[3]))["data"]["to"] == "torque_limit"
 
 
 def test_nothing_recorded_while_detached(db: sessionmaker[Session]) -> None:
@@ -277,3 +280,24 @@ def test_mark_interrupted_keeps_the_data(db: sessionmaker[Session]) -> None:
     assert ev.t_s == pytest.approx(0.999)  # the last recorded sample
     assert events(db, paused)[0].t_s is None  # nothing recorded
     assert mark_interrupted(db) == []
+
+
+def test_a_real_channel_overrun_is_a_gap(db: sessionmaker[Session]) -> None:
+    channel = Channel.create(slots=64)
+    try:
+        sid = add_session(db)
+        rec = SessionRecorder(channel, db)
+        rec.attach(sid)
+        for seq in range(10):
+            channel.write_telemetry(row(seq)[1:])
+        rec.flush()
+        for seq in range(10, 110):  # 100 ticks into 64 slots: the reader keeps the last 63
+            channel.write_telemetry(row(seq)[1:])
+        rec.flush()
+        assert channel.lost_samples == 37
+        got = session(db, sid)
+        assert (got.samples, got.lost_samples) == (73, 37)
+        [gap] = events(db, sid, "telemetry_gap")
+        assert gap.message == "37 samples lost (seq 10…46)"
+    finally:
+        channel.close()
