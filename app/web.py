@@ -18,7 +18,17 @@ from pathlib import Path
 from fastapi import FastAPI
 from fastapi.staticfiles import StaticFiles
 
-from app.api.routes import auth, control, health, live, patients, scenarios, sessions, users
+from app.api.routes import (
+    auth,
+    control,
+    health,
+    live,
+    patients,
+    scenarios,
+    sessions,
+    telemetry,
+    users,
+)
 from app.db.engine import make_engine, make_session_factory
 from app.security.csrf import CSRFMiddleware
 from app.security.ratelimit import LoginRateLimiter
@@ -141,7 +151,7 @@ def create_app(settings: Settings | None = None, services: Services | None = Non
     )
     app.state.services = services
     app.add_middleware(CSRFMiddleware)
-    for module in (auth, users, patients, scenarios, sessions, control, health, live):
+    for module in (auth, users, patients, scenarios, sessions, telemetry, control, health, live):
         app.include_router(module.router)
     if (STATIC_DIR / "index.html").is_file():
         app.mount("/", StaticFiles(directory=STATIC_DIR, html=True), name="static")

@@ -178,6 +178,9 @@ class SessionController:
         """Homing and calibration take seconds: start the run when the engine is ready,
         then stop it when the planned duration has passed."""
         engine = self.services.engine
+        # The status block lags the command reply by up to 10 ticks: first see the arm
+        # take effect (homing), so a stale "idle" is not read as a failed calibration.
+        await engine.wait_for_state({"homing", "ready"}, 2.0)
         state = await engine.wait_for_state({"ready", "idle"}, READY_TIMEOUT_S)
         with self.services.session_factory() as db:
             row = db.get(TrainingSession, session_id)

@@ -124,6 +124,7 @@ class LiveLoop:
         """The app's pid: when it dies (even by SIGKILL) the loop stops the motors and ends,
         rather than living on as an orphan that holds the rig and real-time priority."""
         self._orphan_t_s: float | None = None
+        self._status_tick = 0
         self.exit_reason = ""
 
     def request_stop(self, reason: str) -> None:
@@ -219,7 +220,14 @@ class LiveLoop:
         def clock() -> float:
             return (time.monotonic_ns() - t0) * 1e-9
 
+        sweep_ticks = [0]
+
         def abort() -> str:
+            # Called every tick of the sweep: keep the status block fresh (the app sees
+            # "homing", not the stale state of before the arm, and the engine's beat).
+            sweep_ticks[0] += 1
+            if sweep_ticks[0] % 10 == 1:
+                self._publish_status(self._status_tick, clock())
             reason = self._handle_commands(clock())
             if reason:
                 return reason
@@ -305,6 +313,7 @@ class LiveLoop:
             else:
                 overrun_run = 0
                 self._overrun = False
+            self._status_tick = tick
             if tick % 10 == 0:
                 self._publish_status(tick, self._phys_t_s)
                 if self.parent_pid and tick % 100 == 0 and self._orphaned(self._phys_t_s):

@@ -134,6 +134,23 @@ def test_virtual_rider_session_end_to_end(live_app: tuple[TestClient, str]) -> N
     kinds = [e["kind"] for e in client.get(f"/api/sessions/{sid}/events").json()]
     assert "estop" in kinds and "state" in kinds and "control" in kinds, kinds
 
+    # Every tick was stored: the CSV has one line a sample, consecutive sequence numbers.
+    csv = client.get(f"/api/sessions/{sid}/telemetry", params={"format": "csv"})
+    assert csv.status_code == 200 and csv.headers["content-type"].startswith("text/csv")
+    lines = csv.text.strip().split("\n")
+    header = lines[0].split(",")
+    assert header[:2] == ["seq", "t_s"] and "speed_left_mps" in header
+    seqs = [int(line.split(",", 1)[0]) for line in lines[1:]]
+    assert len(seqs) == final["samples"]
+    assert seqs == list(range(seqs[0], seqs[0] + len(seqs)))
+    # Decimated JSON over the first second: every 10th sample of 1 kHz → 100 rows.
+    js = client.get(
+        f"/api/sessions/{sid}/telemetry", params={"from": 0, "to": 1.0, "every": 10}
+    ).json()
+    assert js["columns"] == header and len(js["rows"]) == 100, len(js["rows"])
+    t_col = header.index("t_s")
+    assert js["rows"][1][t_col] - js["rows"][0][t_col] == pytest.approx(0.010, abs=1e-6)
+
 
 def test_observer_reads_but_cannot_move_the_rig(live_app: tuple[TestClient, str]) -> None:
     client, _url = live_app
