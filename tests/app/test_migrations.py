@@ -323,3 +323,16 @@ def test_cli_bad_url_is_one_line(db: str, message: str, capsys: pytest.CaptureFi
     err = capsys.readouterr().err
     assert message in err
     assert err.count("\n") == 1
+
+
+def test_constraint_names_follow_the_naming_convention(url: str, engine: Engine) -> None:
+    """Named constraints, as the models name them: a later migration can drop one."""
+    migrate.upgrade(url)
+    insp = inspect(engine)
+    for name, table in Base.metadata.tables.items():
+        unique = {c.name for c in table.constraints if isinstance(c, sa.UniqueConstraint)}
+        assert {u["name"] for u in insp.get_unique_constraints(name)} == unique, name
+        fks = {c.name for c in table.foreign_key_constraints}
+        assert {f["name"] for f in insp.get_foreign_keys(name)} == fks, name
+        assert all(n and not str(n).startswith("_") for n in unique | fks), name
+    assert "uq_users_username" in {u["name"] for u in insp.get_unique_constraints("users")}
