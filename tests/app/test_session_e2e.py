@@ -115,6 +115,12 @@ def test_virtual_rider_session_end_to_end(live_app: tuple[TestClient, str]) -> N
     assert all(s["engine_state"] == "running" for s in states)
     assert states[-1]["x_m"] > states[0]["x_m"], "the virtual chair did not move"
 
+    # Keyboard hands on the sim rig: bounded torque and hold, else a 422 naming the field.
+    push = client.post("/api/rig/hand", headers=csrf, json={"left_nm": 10, "right_nm": 10})
+    assert push.status_code == 200, push.text
+    hard = client.post("/api/rig/hand", headers=csrf, json={"left_nm": 100, "right_nm": 0})
+    assert hard.status_code == 422 and hard.json()["detail"][0]["loc"] == ["body", "left_nm"]
+
     # E-stop: the engine latches it; clear it (a clinician confirms), then stop.
     r = client.post("/api/estop", headers=csrf)
     assert r.status_code == 200 and r.json()["engine_state"] == "estop", r.text
