@@ -20,6 +20,7 @@ from dataclasses import dataclass
 from typing import Any
 
 from app.engine_host import EngineConfig, EngineError, EngineHandle, SessionSpec
+from app.services.loop_figures import jitter_figures
 from engine.live.channel import TELEMETRY_FIELDS, Channel, Reply
 from engine.live.loop import FAULT_CODES, STATE_CODES
 
@@ -28,6 +29,8 @@ log = logging.getLogger(__name__)
 STATE_NAMES = {code: name for name, code in STATE_CODES.items()}
 FAULT_NAMES = {code: name for name, code in FAULT_CODES.items()} | {0: ""}
 HEARTBEAT_PERIOD_S = 0.02
+RECENT_TICKS = 10_000
+"""Health's loop figures cover the last 10 000 ticks (10 s at 1 kHz)."""
 
 
 def state_name(code: float) -> str:
@@ -156,13 +159,16 @@ class EngineService:
             "rate_hz": self.cfg.rate_hz,
             "rig": self.cfg.rig,
             "missed_deadlines": st.missed,
-            "jitter_p99_us": st.jitter_p99_us,
-            "jitter_p999_us": st.jitter_p999_us,
-            "jitter_max_us": st.jitter_max_us,
+            "jitter_max_us": st.jitter_max_us,  # since the engine started
             "sched_fifo": st.sched_fifo,
             "memory_locked": st.memory_locked,
             "restarts": self.restarts,
             "error": self.last_error,
+            # Percentiles over the last 10 s, from the ticks' own lateness in the ring
+            # (the engine does not compute them: a histogram scan is too slow for a tick).
+            "recent": jitter_figures(
+                handle.channel.recent_telemetry(RECENT_TICKS), self.cfg.rate_hz
+            ),
         }
 
     def latest(self) -> dict[str, float] | None:

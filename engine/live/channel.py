@@ -24,6 +24,9 @@ import time
 from dataclasses import dataclass
 from multiprocessing import shared_memory
 
+import numpy as np
+import numpy.typing as npt
+
 MAGIC = 0x57534D31  # "WSM1"
 LAYOUT_VERSION = 2
 
@@ -95,6 +98,8 @@ def telemetry_struct() -> struct.Struct:
 
 
 _TELEM = telemetry_struct()
+_RING_DTYPE = np.dtype([("seq", "<i8"), ("v", "<f8", (N_FIELDS,))])
+assert _RING_DTYPE.itemsize == _TELEM.size
 
 
 @dataclass(frozen=True)
@@ -334,6 +339,24 @@ class Channel:
                 out.append(row)
             tail += 1
         self._telem_tail = tail
+        return out
+
+    def recent_telemetry(self, n: int) -> npt.NDArray[np.float64]:
+        """The last ``n`` samples as an (m, 1 + N_FIELDS) array, seq first, m ≤ n; rows the
+        writer was overwriting are left out. Does not move the drain position (the
+        recorder's); a copy, so no view of the block outlives the call."""
+        head = self.telemetry_head()
+        n = max(0, min(n, head, self.slots - 1))
+        if n == 0:
+            return np.empty((0, 1 + N_FIELDS))
+        start = head - n
+        ring = np.frombuffer(self.buf, _RING_DTYPE, count=self.slots, offset=OFF_TELEM)
+        rows = ring[np.arange(start, head) % self.slots]  # fancy indexing copies
+        del ring  # release the buffer export at once (the block must stay closable)
+        good = rows["seq"] == np.arange(start, head)
+        out = np.empty((int(good.sum()), 1 + N_FIELDS))
+        out[:, 0] = rows["seq"][good]
+        out[:, 1:] = rows["v"][good]
         return out
 
     def latest(self) -> tuple[float, ...] | None:
