@@ -4,11 +4,14 @@
   one row each, with the RMS wheel-speed error, end-position error and real-time factor.
 - ``bench sim``: the headless loop's speed — a simulated session of ``--minutes`` repeated
   ``--repeat`` times, real-time factor quoted as median and range (the machine is shared).
+- ``bench api``: API latency with concurrent clients on the real server, and the loop's
+  jitter idle and under that load (:mod:`app.bench_api`).
 """
 
 from __future__ import annotations
 
 import argparse
+import math
 import statistics
 from typing import Any
 
@@ -25,7 +28,7 @@ CONTROLLERS = ("lqr", "pid")
 
 
 def add_parser(sub: Any) -> None:
-    p = sub.add_parser("bench", help="benchmarks (fidelity, sim)")
+    p = sub.add_parser("bench", help="benchmarks (fidelity, sim, api, …)")
     bsub = p.add_subparsers(dest="bench", required=True)
     f = bsub.add_parser("fidelity", help="rendering fidelity per scenario, mode and controller")
     f.add_argument("--duration", type=float, default=30.0, metavar="S", help="per run (30 s)")
@@ -43,6 +46,11 @@ def add_parser(sub: Any) -> None:
     s.add_argument("--rate", type=float, default=1000.0, metavar="HZ")
     s.add_argument("--json", action="store_true")
     s.set_defaults(func=run_sim)
+    a = bsub.add_parser("api", help="API latency under concurrent clients, and the loop's jitter")
+    a.add_argument("--clients", type=int, default=50)
+    a.add_argument("--seconds", type=float, default=20.0, metavar="S", help="per phase (20 s)")
+    a.add_argument("--json", action="store_true")
+    a.set_defaults(func=run_api)
     from app.cli import engine_cmd, faults_cmd
 
     engine_cmd.add_bench_parser(bsub)
@@ -169,5 +177,32 @@ def run_sim(args: argparse.Namespace) -> int:
             ("µs per tick", out["us_per_tick"]["median"], min(us_per_tick), max(us_per_tick)),
             ("ratio to the 100× target", out["ratio_to_target"], "", ""),
         ],
+    )
+    return 0
+
+
+def run_api(args: argparse.Namespace) -> int:
+    if not 1 <= args.clients <= 500:
+        raise UsageError(f"--clients = {args.clients} is out of range: allowed 1 to 500")
+    if not (math.isfinite(args.seconds) and 1.0 <= args.seconds <= 600.0):
+        raise UsageError(f"--seconds = {args.seconds:g} is out of range: allowed 1 to 600")
+    try:
+        from app.bench_api import ApiBenchConfig, ApiBenchError, report_rows, run_api_bench
+    except ImportError as exc:  # httpx is a dev dependency
+        raise UsageError(f"bench api needs {exc.name}: pip install 'wheelsim[dev]'") from None
+    cfg = ApiBenchConfig(clients=args.clients, seconds=args.seconds)
+    try:
+        with progress_bar("bench api: idle, then load", enabled=not args.json) as progress:
+            out = run_api_bench(cfg, progress).as_dict()
+    except ApiBenchError as exc:
+        raise UsageError(str(exc)) from None
+    if args.json:
+        print_json(out)
+        return 0
+    print_table(
+        f"API under {args.clients} clients, {args.seconds:g} s idle then {args.seconds:g} s "
+        f"load, loop at {out['server']['rate_hz']:g} Hz",
+        ["figure", "idle", "load", "load/idle"],
+        report_rows(out),
     )
     return 0
