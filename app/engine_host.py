@@ -182,7 +182,7 @@ class EngineHandle:
             raise EngineError("the engine process died while starting") from None
         if "error" in msg:
             self.process.join(5.0)
-            self.channel.close()
+            self.kill()  # a child that reported an error but did not exit: ended here
             raise EngineError(msg["error"])
         self.rt = msg["rt"]
         self.channel.beat()

@@ -42,6 +42,7 @@ class FaultCode(StrEnum):
     ESTOP_INPUT = "estop_input"
     ESTOP_COMMAND = "estop_command"
     LINK_LOST = "link_lost"
+    CALIBRATION_FAILED = "calibration_failed"
 
 
 class SafeAction(NamedTuple):
@@ -69,6 +70,9 @@ SAFE_ACTIONS: dict[FaultCode, SafeAction] = {
     FaultCode.ENCODER_JUMP: _ZERO_LEVEL,
     FaultCode.DEADLINE_OVERRUN: _ZERO_LEVEL,
     FaultCode.INSTABILITY: _ZERO_LEVEL,
+    # The roller sweep was refused (blocked wheel, implausible fit, timeout): its own
+    # safe_stop has zeroed the motors; nothing else moved.
+    FaultCode.CALIBRATION_FAILED: _ZERO_LEVEL,
     # The platform or the link to it cannot be trusted: command no motion, hold.
     FaultCode.TILT_RATE_LIMIT: _ZERO_HOLD,
     FaultCode.ACTUATOR_TRAVEL: _ZERO_HOLD,

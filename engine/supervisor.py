@@ -354,6 +354,14 @@ class Supervisor:
             left, right = self._brake.update(t_s, speed_left_mps, speed_right_mps)
         return _new_command(RigCommand, (left, right, self._platform.update(t_s)))
 
+    def report_fault(self, code: FaultCode, detail: str, t_s: float) -> None:
+        """A fault the loop found outside the per-tick checks (a failed calibration):
+        latched like any other, so it needs an authorised clear and names its cause."""
+        if self._state in (S.FAULT, S.ESTOP):
+            self.latched_breaches += 1
+            return
+        self._latch(S.FAULT, FaultRecord(code, detail, t_s))
+
     def _on_breach(self, t_s: float, code: FaultCode, detail: str) -> None:
         self._last_violation_t = t_s
         state = self._state

@@ -250,11 +250,13 @@ class LiveLoop:
                 abort=abort,
             )
         except CalibrationError as exc:
-            # Back to idle with the reason in the events: the motors are already at zero
-            # (the sweep's safe_stop) and nothing has moved the platform.
-            self.supervisor.handle("stop", clock())
-            self.supervisor.events.append((clock(), "fault", f"calibration: {exc}"))
+            # A refused sweep latches a fault with its reason (the app and the telemetry
+            # show it; a clinician clears it): the motors are already at zero (the sweep's
+            # safe_stop) and nothing has moved the platform. A sweep aborted by a stop or
+            # an e-stop command has left homing already and keeps that state.
             self.calibration_error = str(exc)
+            if self.supervisor.state == "homing":
+                self.supervisor.report_fault(FaultCode.CALIBRATION_FAILED, str(exc), clock())
             self._resume_clock(clock())
             return
         left, right = cal.rim_models()

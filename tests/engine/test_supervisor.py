@@ -417,3 +417,21 @@ TestSupervisorMachine.settings = settings(
     deadline=None,
     suppress_health_check=[HealthCheck.too_slow],
 )
+
+
+def test_a_fault_reported_by_the_loop_latches_and_needs_an_authorised_clear() -> None:
+    h = Harness()
+    h.step()
+    assert h.cmd("arm")  # homing: the roller sweep runs
+    h.sup.report_fault(FaultCode.CALIBRATION_FAILED, "left wheel blocked", h.rig.t_s)
+    assert h.sup.state is SessionState.FAULT and h.sup.fault is not None
+    assert (h.sup.fault.code, h.sup.fault.detail) == (
+        FaultCode.CALIBRATION_FAILED,
+        "left wheel blocked",
+    )
+    out = h.run(5)
+    assert (out.motor_left_torque_nm, out.motor_right_torque_nm) == (0.0, 0.0)
+    assert not h.cmd("arm")  # latched: no new session until cleared
+    assert not h.cmd("clear_fault")  # a clinician must confirm
+    assert h.cmd("clear_fault", authorised=True)
+    assert h.sup.state is SessionState.IDLE
