@@ -4,7 +4,9 @@ from __future__ import annotations
 
 import datetime as dt
 
-from pydantic import BaseModel, ConfigDict, Field
+from pydantic import BaseModel, ConfigDict, Field, StrictFloat
+
+from app.schemas.common import IsoDate, omittable
 
 DEFAULT_YAW_INERTIA_PER_KG = 7.5 / 90.0
 """Yaw inertia estimate [kg·m² per kg of chair + user]: the engine's default 7.5 kg·m² at
@@ -13,12 +15,12 @@ DEFAULT_YAW_INERTIA_PER_KG = 7.5 / 90.0
 
 class WheelchairBase(BaseModel):
     name: str = Field(min_length=1, max_length=128, examples=["Küschall K-Series"])
-    chair_mass_kg: float = Field(ge=5.0, le=150.0, examples=[12.5])
-    wheel_radius_m: float = Field(ge=0.15, le=0.4, examples=[0.305])
-    rim_radius_m: float = Field(ge=0.1, le=0.4, examples=[0.27])
-    track_width_m: float = Field(ge=0.3, le=1.0, examples=[0.56])
-    com_offset_m: float = Field(ge=0.0, le=0.6, examples=[0.12])
-    yaw_inertia_kgm2: float | None = Field(
+    chair_mass_kg: StrictFloat = Field(ge=5.0, le=150.0, examples=[12.5])
+    wheel_radius_m: StrictFloat = Field(ge=0.15, le=0.4, examples=[0.305])
+    rim_radius_m: StrictFloat = Field(ge=0.1, le=0.4, examples=[0.27])
+    track_width_m: StrictFloat = Field(ge=0.3, le=1.0, examples=[0.56])
+    com_offset_m: StrictFloat = Field(ge=0.0, le=0.6, examples=[0.12])
+    yaw_inertia_kgm2: StrictFloat | None = Field(
         None,
         ge=1.0,
         le=60.0,
@@ -33,14 +35,16 @@ class WheelchairCreate(WheelchairBase):
 
 
 class WheelchairUpdate(BaseModel):
-    name: str | None = Field(None, min_length=1, max_length=128)
-    chair_mass_kg: float | None = Field(None, ge=5.0, le=150.0)
-    wheel_radius_m: float | None = Field(None, ge=0.15, le=0.4)
-    rim_radius_m: float | None = Field(None, ge=0.1, le=0.4)
-    track_width_m: float | None = Field(None, ge=0.3, le=1.0)
-    com_offset_m: float | None = Field(None, ge=0.0, le=0.6)
-    yaw_inertia_kgm2: float | None = Field(None, ge=1.0, le=60.0)
-    notes: str | None = Field(None, max_length=4000)
+    """Only the fields sent change; only ``yaw_inertia_kgm2`` may be null (estimate it)."""
+
+    name: str = omittable(min_length=1, max_length=128)
+    chair_mass_kg: StrictFloat = omittable(ge=5.0, le=150.0)
+    wheel_radius_m: StrictFloat = omittable(ge=0.15, le=0.4)
+    rim_radius_m: StrictFloat = omittable(ge=0.1, le=0.4)
+    track_width_m: StrictFloat = omittable(ge=0.3, le=1.0)
+    com_offset_m: StrictFloat = omittable(ge=0.0, le=0.6)
+    yaw_inertia_kgm2: StrictFloat | None = Field(None, ge=1.0, le=60.0)
+    notes: str = omittable(max_length=4000)
 
 
 class WheelchairPublic(WheelchairBase):
@@ -58,8 +62,8 @@ class PatientBase(BaseModel):
         examples=["MRN-004211"],
     )
     full_name: str = Field(min_length=1, max_length=200, examples=["Alex Morgan"])
-    birth_date: dt.date | None = Field(None, examples=["1984-03-02"])
-    body_mass_kg: float = Field(ge=10.0, le=300.0, examples=[72.0])
+    birth_date: IsoDate | None = Field(None, examples=["1984-03-02"])
+    body_mass_kg: StrictFloat = Field(ge=10.0, le=300.0, examples=[72.0])
     notes: str = Field("", max_length=10000, examples=["T10 complete SCI; trains twice a week"])
 
 
@@ -68,11 +72,13 @@ class PatientCreate(PatientBase):
 
 
 class PatientUpdate(BaseModel):
-    identifier: str | None = Field(None, min_length=1, max_length=64, pattern=r"^[A-Za-z0-9._/-]+$")
-    full_name: str | None = Field(None, min_length=1, max_length=200)
-    birth_date: dt.date | None = None
-    body_mass_kg: float | None = Field(None, ge=10.0, le=300.0)
-    notes: str | None = Field(None, max_length=10000)
+    """Only the fields sent change; only ``birth_date`` may be null (unknown)."""
+
+    identifier: str = omittable(min_length=1, max_length=64, pattern=r"^[A-Za-z0-9._/-]+$")
+    full_name: str = omittable(min_length=1, max_length=200)
+    birth_date: IsoDate | None = None
+    body_mass_kg: StrictFloat = omittable(ge=10.0, le=300.0)
+    notes: str = omittable(max_length=10000)
 
 
 class PatientPublic(PatientBase):

@@ -3,7 +3,7 @@
 from __future__ import annotations
 
 import datetime as dt
-from typing import Any
+from typing import Annotated, Any
 
 from pydantic import BaseModel, Field
 
@@ -50,6 +50,12 @@ class ScenarioPublic(BaseModel):
     updated_at: dt.datetime
 
 
+XyPoint = Annotated[list[float], Field(min_length=2, max_length=2)]
+"""``[x_m, y_m]``. Not ``tuple[float, float]``: its OpenAPI 3.1 ``prefixItems`` nested in
+``items`` is rewritten by schemathesis 4.32 into a draft-4 tuple that its own 2020-12
+validator then rejects, so no response carrying it could be checked."""
+
+
 class ScenarioDetail(ScenarioPublic):
     document: dict[str, Any]
-    route_xy_m: list[tuple[float, float]]
+    route_xy_m: list[XyPoint]

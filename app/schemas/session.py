@@ -3,61 +3,65 @@
 from __future__ import annotations
 
 import datetime as dt
-from typing import Any, Literal
+from typing import Annotated, Any, Literal
 
-from pydantic import AwareDatetime, BaseModel, ConfigDict, Field, field_validator
+from pydantic import AfterValidator, BaseModel, ConfigDict, Field, StrictFloat
 
+from app.schemas.common import IsoDatetime, JsonInt, ResourceId, omittable
 from engine.rider_profile import builtin_rider_names
 
 SessionState = Literal["scheduled", "running", "paused", "completed", "aborted", "interrupted"]
 
 
-def _check_rider(value: str | None) -> str | None:
-    if value is None:
-        return None
+def _check_rider(value: str) -> str:
     names = builtin_rider_names()
     if value not in names:
         raise ValueError(f"unknown virtual rider {value!r}; built in: {', '.join(names)}")
     return value
 
 
+RiderName = Annotated[
+    str,
+    AfterValidator(_check_rider),
+    Field(json_schema_extra={"enum": list(builtin_rider_names())}),
+]
+"""A built-in virtual rider (the schema lists them, so a client can offer the choice)."""
+
+
 class SessionCreate(BaseModel):
-    patient_id: int = Field(ge=1, examples=[1])
-    wheelchair_id: int | None = Field(
-        None, ge=1, description="one of the patient's wheelchairs; null: engine defaults"
+    patient_id: ResourceId = Field(examples=[1])
+    wheelchair_id: ResourceId | None = Field(
+        None, description="one of the patient's wheelchairs; null: engine defaults"
     )
-    scenario_id: int = Field(ge=1, examples=[1])
-    scheduled_at: AwareDatetime = Field(examples=["2026-12-14T09:30:00Z"])
-    planned_duration_s: float | None = Field(
+    scenario_id: ResourceId = Field(examples=[1])
+    scheduled_at: IsoDatetime = Field(examples=["2026-12-14T09:30:00Z"])
+    planned_duration_s: StrictFloat | None = Field(
         None, gt=0.0, le=4 * 3600.0, description="stop by itself after this long [s]"
     )
-    rider: str | None = Field(
+    rider: RiderName | None = Field(
         None,
         description="null: the patient pushes; else a virtual rider (rehearsal, demos)",
         examples=["steady"],
     )
     mode: Literal["admittance", "paper"] = "admittance"
     controller: Literal["lqr", "pid"] = "lqr"
-    seed: int = Field(0, ge=0, le=2**31 - 1)
+    seed: JsonInt = Field(0, ge=0, le=2**31 - 1)
     notes: str = Field("", max_length=10000)
-
-    _rider = field_validator("rider")(_check_rider)
 
 
 class SessionUpdate(BaseModel):
-    """Any field while scheduled; only ``notes`` once the session has run."""
+    """Any field while scheduled; only ``notes`` once the session has run. Only the fields
+    sent change; null is for ``wheelchair_id``, ``planned_duration_s`` and ``rider``."""
 
-    wheelchair_id: int | None = Field(None, ge=1)
-    scenario_id: int | None = Field(None, ge=1)
-    scheduled_at: AwareDatetime | None = None
-    planned_duration_s: float | None = Field(None, gt=0.0, le=4 * 3600.0)
-    rider: str | None = None
-    mode: Literal["admittance", "paper"] | None = None
-    controller: Literal["lqr", "pid"] | None = None
-    seed: int | None = Field(None, ge=0, le=2**31 - 1)
-    notes: str | None = Field(None, max_length=10000)
-
-    _rider = field_validator("rider")(_check_rider)
+    wheelchair_id: ResourceId | None = None
+    scenario_id: ResourceId = omittable()
+    scheduled_at: IsoDatetime = omittable()
+    planned_duration_s: StrictFloat | None = Field(None, gt=0.0, le=4 * 3600.0)
+    rider: RiderName | None = None
+    mode: Literal["admittance", "paper"] = omittable()
+    controller: Literal["lqr", "pid"] = omittable()
+    seed: JsonInt = omittable(ge=0, le=2**31 - 1)
+    notes: str = omittable(max_length=10000)
 
 
 class SessionPublic(BaseModel):

@@ -153,7 +153,8 @@ class SessionController:
             path = self._write_session_file(row)
             loaded = await engine.command("load", text=path)
             if not loaded.accepted:
-                raise ControlError(422, loaded.reason)
+                # The stored session, not this request, is what the engine refused.
+                raise ControlError(409, f"session {row.id} does not load: {loaded.reason}")
             armed = await engine.command("arm")
             if not armed.accepted:
                 raise ControlError(409, armed.reason)

@@ -9,13 +9,14 @@ rate limited per user name and per client address (429 with ``Retry-After``). Ev
 
 from __future__ import annotations
 
-from typing import Any
+from typing import Annotated, Any
 
-from fastapi import APIRouter, Depends, HTTPException, Request, Response, status
+from fastapi import APIRouter, Depends, HTTPException, Path, Request, Response, status
 from sqlalchemy import select
 
 from app.api.deps import DbDep, PrincipalDep, ServicesDep
 from app.db.models import ApiToken, LoginSession, User
+from app.schemas.common import MAX_ID, errors
 from app.schemas.user import (
     ApiTokenCreate,
     ApiTokenCreated,
@@ -68,6 +69,7 @@ def _limiter(services: Services) -> LoginRateLimiter:
     "/auth/login",
     dependencies=[Depends(require_json)],
     responses={
+        **errors(400),
         401: _detail(INVALID_LOGIN),
         415: _detail("send the request body as JSON (Content-Type: application/json)"),
         429: _detail("too many failed logins: try again in 42 s"),
@@ -157,6 +159,7 @@ def me(principal: PrincipalDep, services: ServicesDep) -> MeReply:
     "/auth/tokens",
     status_code=status.HTTP_201_CREATED,
     responses={
+        **errors(400),
         401: _detail(NOT_SIGNED_IN),
         403: _detail("API tokens are issued to a signed-in browser session"),
     },
@@ -193,7 +196,12 @@ def list_tokens(principal: PrincipalDep, db: DbDep) -> list[ApiTokenPublic]:
     status_code=status.HTTP_204_NO_CONTENT,
     responses={401: _detail(NOT_SIGNED_IN), 404: _detail("no API token 7")},
 )
-def revoke_token(token_id: int, principal: PrincipalDep, request: Request, db: DbDep) -> None:
+def revoke_token(
+    token_id: Annotated[int, Path(ge=1, le=MAX_ID)],
+    principal: PrincipalDep,
+    request: Request,
+    db: DbDep,
+) -> None:
     """Revoke one of your tokens (at once: its next request is a 401)."""
     row = db.get(ApiToken, token_id)
     if row is None or row.user_id != principal.user.id:

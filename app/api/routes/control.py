@@ -3,7 +3,7 @@
 from __future__ import annotations
 
 from fastapi import APIRouter, HTTPException, Request
-from pydantic import BaseModel, Field
+from pydantic import BaseModel, Field, StrictFloat
 
 from app.api.deps import CurrentUser, DbDep, ServicesDep, StaffWriter
 from app.schemas.common import errors
@@ -51,9 +51,9 @@ async def clear_fault(
 class HandPush(BaseModel):
     """Simulated hands on the rims (sim rig only): the keyboard's push and brake."""
 
-    left_nm: float = Field(ge=-HAND_COMMAND_MAX_NM, le=HAND_COMMAND_MAX_NM, examples=[15.0])
-    right_nm: float = Field(ge=-HAND_COMMAND_MAX_NM, le=HAND_COMMAND_MAX_NM, examples=[15.0])
-    hold_s: float = Field(
+    left_nm: StrictFloat = Field(ge=-HAND_COMMAND_MAX_NM, le=HAND_COMMAND_MAX_NM, examples=[15.0])
+    right_nm: StrictFloat = Field(ge=-HAND_COMMAND_MAX_NM, le=HAND_COMMAND_MAX_NM, examples=[15.0])
+    hold_s: StrictFloat = Field(
         0.2,
         gt=0.0,
         le=HAND_COMMAND_MAX_S,
@@ -61,7 +61,7 @@ class HandPush(BaseModel):
     )
 
 
-@router.post("/rig/hand", response_model=ControlResult)
+@router.post("/rig/hand", response_model=ControlResult, responses=errors(400, 403))
 async def hand_push(body: HandPush, user: StaffWriter, services: ServicesDep) -> ControlResult:
     """Push (positive) or brake (negative torque against the motion) the simulated rig's
     hand rims for up to half a second. Refused on a real rig (a patient is on it)."""

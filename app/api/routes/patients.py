@@ -4,12 +4,13 @@ from __future__ import annotations
 
 from typing import Annotated
 
-from fastapi import APIRouter, HTTPException, Query, Request, Response, status
+from fastapi import APIRouter, HTTPException, Path, Query, Request, Response, status
 from sqlalchemy import func, or_, select
 from sqlalchemy.exc import IntegrityError
 
 from app.api.deps import CurrentUser, DbDep, StaffWriter
 from app.db.models import Patient, TrainingSession, Wheelchair
+from app.schemas.common import MAX_ID, errors
 from app.schemas.patient import (
     PatientCreate,
     PatientPublic,
@@ -20,7 +21,9 @@ from app.schemas.patient import (
 )
 from app.services.audit import audit
 
-router = APIRouter(prefix="/api/patients", tags=["patients"])
+router = APIRouter(prefix="/api/patients", tags=["patients"], responses=errors(401))
+
+RowId = Annotated[int, Path(ge=1, le=MAX_ID)]
 
 
 def _patient(db: DbDep, patient_id: int) -> Patient:
@@ -44,7 +47,7 @@ def list_patients(
     _user: CurrentUser,
     q: Annotated[str | None, Query(max_length=200, description="name or identifier")] = None,
     limit: Annotated[int, Query(ge=1, le=500)] = 100,
-    offset: Annotated[int, Query(ge=0)] = 0,
+    offset: Annotated[int, Query(ge=0, le=MAX_ID)] = 0,
 ) -> list[Patient]:
     stmt = select(Patient).order_by(Patient.full_name, Patient.id)
     if q:
@@ -55,7 +58,12 @@ def list_patients(
     return list(db.scalars(stmt.limit(limit).offset(offset)))
 
 
-@router.post("", response_model=PatientPublic, status_code=status.HTTP_201_CREATED)
+@router.post(
+    "",
+    response_model=PatientPublic,
+    status_code=status.HTTP_201_CREATED,
+    responses=errors(400, 403, 409),
+)
 def create_patient(body: PatientCreate, db: DbDep, user: StaffWriter, request: Request) -> Patient:
     row = Patient(**body.model_dump(exclude={"wheelchairs"}))
     row.wheelchairs = [Wheelchair(**w.model_dump()) for w in body.wheelchairs]
@@ -72,28 +80,28 @@ def create_patient(body: PatientCreate, db: DbDep, user: StaffWriter, request: R
     return row
 
 
-@router.get("/{patient_id}", response_model=PatientPublic)
-def read_patient(patient_id: int, db: DbDep, _user: CurrentUser) -> Patient:
+@router.get("/{patient_id}", response_model=PatientPublic, responses=errors(404))
+def read_patient(patient_id: RowId, db: DbDep, _user: CurrentUser) -> Patient:
     return _patient(db, patient_id)
 
 
-@router.patch("/{patient_id}", response_model=PatientPublic)
+@router.patch("/{patient_id}", response_model=PatientPublic, responses=errors(400, 403, 404, 409))
 def update_patient(
-    patient_id: int, body: PatientUpdate, db: DbDep, user: StaffWriter, request: Request
+    patient_id: RowId, body: PatientUpdate, db: DbDep, user: StaffWriter, request: Request
 ) -> Patient:
     row = _patient(db, patient_id)
-    changes = body.model_dump(exclude_unset=True)
+    changes = body.model_dump(exclude_unset=True)  # null only where the schema allows it
     for key, value in changes.items():
-        if value is None and key in ("identifier", "full_name", "body_mass_kg", "notes"):
-            raise HTTPException(status.HTTP_422_UNPROCESSABLE_CONTENT, f"{key} cannot be null")
         setattr(row, key, value)
     audit(db, user, "patient.update", "patient", row.id, {"fields": sorted(changes)}, request)
     _commit_unique(db, f"identifier {row.identifier!r}")
     return row
 
 
-@router.delete("/{patient_id}", status_code=status.HTTP_204_NO_CONTENT)
-def delete_patient(patient_id: int, db: DbDep, user: StaffWriter, request: Request) -> Response:
+@router.delete(
+    "/{patient_id}", status_code=status.HTTP_204_NO_CONTENT, responses=errors(403, 404, 409)
+)
+def delete_patient(patient_id: RowId, db: DbDep, user: StaffWriter, request: Request) -> Response:
     row = _patient(db, patient_id)
     sessions = db.scalar(
         select(func.count())
@@ -121,8 +129,10 @@ def _chair(db: DbDep, patient_id: int, chair_id: int) -> Wheelchair:
     return row
 
 
-@router.get("/{patient_id}/wheelchairs", response_model=list[WheelchairPublic])
-def list_wheelchairs(patient_id: int, db: DbDep, _user: CurrentUser) -> list[Wheelchair]:
+@router.get(
+    "/{patient_id}/wheelchairs", response_model=list[WheelchairPublic], responses=errors(404)
+)
+def list_wheelchairs(patient_id: RowId, db: DbDep, _user: CurrentUser) -> list[Wheelchair]:
     return list(_patient(db, patient_id).wheelchairs)
 
 
@@ -130,9 +140,10 @@ def list_wheelchairs(patient_id: int, db: DbDep, _user: CurrentUser) -> list[Whe
     "/{patient_id}/wheelchairs",
     response_model=WheelchairPublic,
     status_code=status.HTTP_201_CREATED,
+    responses=errors(400, 403, 404),
 )
 def create_wheelchair(
-    patient_id: int, body: WheelchairCreate, db: DbDep, user: StaffWriter, request: Request
+    patient_id: RowId, body: WheelchairCreate, db: DbDep, user: StaffWriter, request: Request
 ) -> Wheelchair:
     _patient(db, patient_id)
     row = Wheelchair(patient_id=patient_id, **body.model_dump())
@@ -143,29 +154,35 @@ def create_wheelchair(
     return row
 
 
-@router.patch("/{patient_id}/wheelchairs/{chair_id}", response_model=WheelchairPublic)
+@router.patch(
+    "/{patient_id}/wheelchairs/{chair_id}",
+    response_model=WheelchairPublic,
+    responses=errors(400, 403, 404),
+)
 def update_wheelchair(
-    patient_id: int,
-    chair_id: int,
+    patient_id: RowId,
+    chair_id: RowId,
     body: WheelchairUpdate,
     db: DbDep,
     user: StaffWriter,
     request: Request,
 ) -> Wheelchair:
     row = _chair(db, patient_id, chair_id)
-    changes = body.model_dump(exclude_unset=True)
+    changes = body.model_dump(exclude_unset=True)  # null only where the schema allows it
     for key, value in changes.items():
-        if value is None and key != "yaw_inertia_kgm2":
-            raise HTTPException(status.HTTP_422_UNPROCESSABLE_CONTENT, f"{key} cannot be null")
         setattr(row, key, value)
     audit(db, user, "wheelchair.update", "wheelchair", row.id, {"fields": sorted(changes)}, request)
     db.commit()
     return row
 
 
-@router.delete("/{patient_id}/wheelchairs/{chair_id}", status_code=status.HTTP_204_NO_CONTENT)
+@router.delete(
+    "/{patient_id}/wheelchairs/{chair_id}",
+    status_code=status.HTTP_204_NO_CONTENT,
+    responses=errors(403, 404),
+)
 def delete_wheelchair(
-    patient_id: int, chair_id: int, db: DbDep, user: StaffWriter, request: Request
+    patient_id: RowId, chair_id: RowId, db: DbDep, user: StaffWriter, request: Request
 ) -> Response:
     row = _chair(db, patient_id, chair_id)
     audit(db, user, "wheelchair.delete", "wheelchair", row.id, {"patient": patient_id}, request)

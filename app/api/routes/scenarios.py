@@ -2,18 +2,21 @@
 
 from __future__ import annotations
 
-from typing import Any
+from typing import Annotated, Any
 
-from fastapi import APIRouter, HTTPException, Request, Response, status
+from fastapi import APIRouter, HTTPException, Path, Request, Response, status
 from sqlalchemy import func, select
 
 from app.api.deps import CurrentUser, DbDep, StaffWriter
 from app.db.models import Scenario, TrainingSession
+from app.schemas.common import MAX_ID, errors
 from app.schemas.scenario import ScenarioCreate, ScenarioDetail, ScenarioPublic, ScenarioUpdate
 from app.services.audit import audit
 from app.services.scenarios import ScenarioRejected, build_document, public_view
 
-router = APIRouter(prefix="/api/scenarios", tags=["scenarios"])
+router = APIRouter(prefix="/api/scenarios", tags=["scenarios"], responses=errors(401))
+
+RowId = Annotated[int, Path(ge=1, le=MAX_ID)]
 
 
 def _row(db: DbDep, scenario_id: int) -> Scenario:
@@ -38,7 +41,12 @@ def list_scenarios(db: DbDep, _user: CurrentUser) -> list[dict[str, Any]]:
     return [public_view(r) for r in rows]
 
 
-@router.post("", response_model=ScenarioDetail, status_code=status.HTTP_201_CREATED)
+@router.post(
+    "",
+    response_model=ScenarioDetail,
+    status_code=status.HTTP_201_CREATED,
+    responses=errors(400, 403, 409),
+)
 def create_scenario(
     body: ScenarioCreate, db: DbDep, user: StaffWriter, request: Request
 ) -> dict[str, Any]:
@@ -63,14 +71,14 @@ def create_scenario(
     return public_view(row, detail=True)
 
 
-@router.get("/{scenario_id}", response_model=ScenarioDetail)
-def read_scenario(scenario_id: int, db: DbDep, _user: CurrentUser) -> dict[str, Any]:
+@router.get("/{scenario_id}", response_model=ScenarioDetail, responses=errors(404))
+def read_scenario(scenario_id: RowId, db: DbDep, _user: CurrentUser) -> dict[str, Any]:
     return public_view(_row(db, scenario_id), detail=True)
 
 
-@router.put("/{scenario_id}", response_model=ScenarioDetail)
+@router.put("/{scenario_id}", response_model=ScenarioDetail, responses=errors(400, 403, 404, 409))
 def replace_scenario(
-    scenario_id: int, body: ScenarioUpdate, db: DbDep, user: StaffWriter, request: Request
+    scenario_id: RowId, body: ScenarioUpdate, db: DbDep, user: StaffWriter, request: Request
 ) -> dict[str, Any]:
     row = _row(db, scenario_id)
     if row.builtin:
@@ -85,8 +93,10 @@ def replace_scenario(
     return public_view(row, detail=True)
 
 
-@router.delete("/{scenario_id}", status_code=status.HTTP_204_NO_CONTENT)
-def delete_scenario(scenario_id: int, db: DbDep, user: StaffWriter, request: Request) -> Response:
+@router.delete(
+    "/{scenario_id}", status_code=status.HTTP_204_NO_CONTENT, responses=errors(403, 404, 409)
+)
+def delete_scenario(scenario_id: RowId, db: DbDep, user: StaffWriter, request: Request) -> Response:
     row = _row(db, scenario_id)
     if row.builtin:
         raise HTTPException(status.HTTP_409_CONFLICT, "built-in scenarios are read-only")

@@ -2,14 +2,14 @@
 
 from __future__ import annotations
 
-import datetime as dt
 from typing import Annotated
 
-from fastapi import APIRouter, HTTPException, Query, Request, Response, status
+from fastapi import APIRouter, HTTPException, Path, Query, Request, Response, status
 from sqlalchemy import select
 
 from app.api.deps import CurrentUser, DbDep, ServicesDep, StaffWriter
 from app.db.models import Patient, Scenario, SessionEvent, TrainingSession, Wheelchair
+from app.schemas.common import MAX_ID, IsoDatetime, errors
 from app.schemas.session import (
     ControlResult,
     EventPublic,
@@ -22,7 +22,10 @@ from app.schemas.session import (
 from app.services.audit import audit
 from app.services.session_control import ControlError, SessionController
 
-router = APIRouter(prefix="/api/sessions", tags=["sessions"])
+router = APIRouter(prefix="/api/sessions", tags=["sessions"], responses=errors(401))
+
+RowId = Annotated[int, Path(ge=1, le=MAX_ID)]
+CONTROL_ERRORS = errors(403, 404, 409, 503)
 
 
 def _session(db: DbDep, session_id: int) -> TrainingSession:
@@ -52,31 +55,31 @@ def _check_refs(
 def list_sessions(
     db: DbDep,
     _user: CurrentUser,
-    patient_id: Annotated[int | None, Query(ge=1)] = None,
+    patient_id: Annotated[int | None, Query(ge=1, le=MAX_ID)] = None,
     state: SessionState | None = None,
-    scheduled_from: Annotated[dt.datetime | None, Query(description="inclusive")] = None,
-    scheduled_to: Annotated[dt.datetime | None, Query(description="exclusive")] = None,
+    scheduled_from: Annotated[IsoDatetime | None, Query(description="inclusive")] = None,
+    scheduled_to: Annotated[IsoDatetime | None, Query(description="exclusive")] = None,
     limit: Annotated[int, Query(ge=1, le=1000)] = 200,
-    offset: Annotated[int, Query(ge=0)] = 0,
+    offset: Annotated[int, Query(ge=0, le=MAX_ID)] = 0,
 ) -> list[TrainingSession]:
     stmt = select(TrainingSession).order_by(TrainingSession.scheduled_at, TrainingSession.id)
     if patient_id is not None:
         stmt = stmt.where(TrainingSession.patient_id == patient_id)
     if state is not None:
         stmt = stmt.where(TrainingSession.state == state)
-    for bound, op in ((scheduled_from, "ge"), (scheduled_to, "lt")):
-        if bound is not None:
-            if bound.tzinfo is None:
-                raise HTTPException(
-                    status.HTTP_422_UNPROCESSABLE_CONTENT,
-                    "scheduled_from/scheduled_to need a time zone (e.g. ...Z)",
-                )
-            col = TrainingSession.scheduled_at
-            stmt = stmt.where(col >= bound if op == "ge" else col < bound)
+    if scheduled_from is not None:
+        stmt = stmt.where(TrainingSession.scheduled_at >= scheduled_from)
+    if scheduled_to is not None:
+        stmt = stmt.where(TrainingSession.scheduled_at < scheduled_to)
     return list(db.scalars(stmt.limit(limit).offset(offset)))
 
 
-@router.post("", response_model=SessionPublic, status_code=status.HTTP_201_CREATED)
+@router.post(
+    "",
+    response_model=SessionPublic,
+    status_code=status.HTTP_201_CREATED,
+    responses=errors(400, 403, 404),
+)
 def create_session(
     body: SessionCreate, db: DbDep, user: StaffWriter, request: Request
 ) -> TrainingSession:
@@ -89,14 +92,14 @@ def create_session(
     return row
 
 
-@router.get("/{session_id}", response_model=SessionPublic)
-def read_session(session_id: int, db: DbDep, _user: CurrentUser) -> TrainingSession:
+@router.get("/{session_id}", response_model=SessionPublic, responses=errors(404))
+def read_session(session_id: RowId, db: DbDep, _user: CurrentUser) -> TrainingSession:
     return _session(db, session_id)
 
 
-@router.patch("/{session_id}", response_model=SessionPublic)
+@router.patch("/{session_id}", response_model=SessionPublic, responses=errors(400, 403, 404, 409))
 def update_session(
-    session_id: int, body: SessionUpdate, db: DbDep, user: StaffWriter, request: Request
+    session_id: RowId, body: SessionUpdate, db: DbDep, user: StaffWriter, request: Request
 ) -> TrainingSession:
     row = _session(db, session_id)
     changes = body.model_dump(exclude_unset=True)
@@ -104,10 +107,6 @@ def update_session(
         raise HTTPException(
             status.HTTP_409_CONFLICT, f"session {session_id} is {row.state}: only notes may change"
         )
-    nullable = {"wheelchair_id", "planned_duration_s", "rider"}
-    for key, value in changes.items():
-        if value is None and key not in nullable:
-            raise HTTPException(status.HTTP_422_UNPROCESSABLE_CONTENT, f"{key} cannot be null")
     _check_refs(
         db,
         row.patient_id,
@@ -121,8 +120,10 @@ def update_session(
     return row
 
 
-@router.delete("/{session_id}", status_code=status.HTTP_204_NO_CONTENT)
-def delete_session(session_id: int, db: DbDep, user: StaffWriter, request: Request) -> Response:
+@router.delete(
+    "/{session_id}", status_code=status.HTTP_204_NO_CONTENT, responses=errors(403, 404, 409)
+)
+def delete_session(session_id: RowId, db: DbDep, user: StaffWriter, request: Request) -> Response:
     row = _session(db, session_id)
     if row.state in ("running", "paused"):
         raise HTTPException(status.HTTP_409_CONFLICT, f"session {session_id} is {row.state}")
@@ -132,14 +133,14 @@ def delete_session(session_id: int, db: DbDep, user: StaffWriter, request: Reque
     return Response(status_code=status.HTTP_204_NO_CONTENT)
 
 
-@router.get("/{session_id}/events", response_model=list[EventPublic])
+@router.get("/{session_id}/events", response_model=list[EventPublic], responses=errors(404))
 def session_events(
-    session_id: int,
+    session_id: RowId,
     db: DbDep,
     _user: CurrentUser,
     kind: Annotated[str | None, Query(max_length=32)] = None,
     limit: Annotated[int, Query(ge=1, le=10000)] = 1000,
-    offset: Annotated[int, Query(ge=0)] = 0,
+    offset: Annotated[int, Query(ge=0, le=MAX_ID)] = 0,
 ) -> list[SessionEvent]:
     _session(db, session_id)
     stmt = select(SessionEvent).where(SessionEvent.session_id == session_id)
@@ -183,33 +184,35 @@ async def _control(
     )
 
 
-@router.post("/{session_id}/start", response_model=ControlResult)
+@router.post("/{session_id}/start", response_model=ControlResult, responses=CONTROL_ERRORS)
 async def start_session(
-    session_id: int, db: DbDep, user: StaffWriter, services: ServicesDep, request: Request
+    session_id: RowId, db: DbDep, user: StaffWriter, services: ServicesDep, request: Request
 ) -> ControlResult:
     """Load the session into the engine and arm it: the rig homes and calibrates the
     rollers (a few seconds), then the run starts by itself. 409 if another session runs."""
     return await _control("start", session_id, db, user, services, request)
 
 
-@router.post("/{session_id}/pause", response_model=ControlResult)
+@router.post("/{session_id}/pause", response_model=ControlResult, responses=CONTROL_ERRORS)
 async def pause_session(
-    session_id: int, db: DbDep, user: StaffWriter, services: ServicesDep, request: Request
+    session_id: RowId, db: DbDep, user: StaffWriter, services: ServicesDep, request: Request
 ) -> ControlResult:
     return await _control("pause", session_id, db, user, services, request)
 
 
-@router.post("/{session_id}/resume", response_model=ControlResult)
+@router.post("/{session_id}/resume", response_model=ControlResult, responses=CONTROL_ERRORS)
 async def resume_session(
-    session_id: int, db: DbDep, user: StaffWriter, services: ServicesDep, request: Request
+    session_id: RowId, db: DbDep, user: StaffWriter, services: ServicesDep, request: Request
 ) -> ControlResult:
     """From paused; or, after a cleared fault, re-arm (re-calibrate) and run on."""
     return await _control("resume", session_id, db, user, services, request)
 
 
-@router.post("/{session_id}/stop", response_model=ControlResult)
+@router.post(
+    "/{session_id}/stop", response_model=ControlResult, responses={**errors(400), **CONTROL_ERRORS}
+)
 async def stop_session(
-    session_id: int,
+    session_id: RowId,
     db: DbDep,
     user: StaffWriter,
     services: ServicesDep,
