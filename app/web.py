@@ -16,6 +16,7 @@ from contextlib import asynccontextmanager
 from pathlib import Path
 
 from fastapi import FastAPI
+from fastapi.responses import RedirectResponse
 from fastapi.staticfiles import StaticFiles
 
 from app.api.routes import (
@@ -28,6 +29,7 @@ from app.api.routes import (
     sessions,
     telemetry,
     users,
+    viewer_proxy,
 )
 from app.db.engine import make_engine, make_session_factory
 from app.security.csrf import CSRFMiddleware
@@ -100,6 +102,23 @@ async def _start_runtime(services: Services) -> None:
         services.recorder.start()
         if settings.demo:
             await _start_demo_session(services, controller)
+    if settings.viewer:
+        await _start_viewer(services)
+
+
+async def _start_viewer(services: Services) -> None:
+    from app.services.viewer import RouteViewer
+
+    settings = services.settings
+    viewer = RouteViewer(
+        services.session_factory,
+        services.engine,
+        port=settings.viewer_port,
+        engine_rate_hz=settings.rate_hz,
+    )
+    await asyncio.to_thread(viewer.start)
+    services.viewer = viewer
+    services.extras["viewer_url"] = "/viewer/"
 
 
 async def _start_demo_session(services: Services, controller: SessionController) -> None:
@@ -119,6 +138,9 @@ async def _start_demo_session(services: Services, controller: SessionController)
 
 
 async def _stop_runtime(services: Services) -> None:
+    if services.viewer is not None:
+        await asyncio.to_thread(services.viewer.stop)
+        services.viewer = None
     controller = services.extras.get("controller")
     if controller is not None:
         await controller.shutdown()
@@ -153,6 +175,13 @@ def create_app(settings: Settings | None = None, services: Services | None = Non
     app.add_middleware(CSRFMiddleware)
     for module in (auth, users, patients, scenarios, sessions, telemetry, control, health, live):
         app.include_router(module.router)
+    app.include_router(viewer_proxy.router)
     if (STATIC_DIR / "index.html").is_file():
-        app.mount("/", StaticFiles(directory=STATIC_DIR, html=True), name="static")
+        # The dashboard under /ui/, not at /: a mount at the root would answer every
+        # unmatched method on an API path (GET /api/estop) with its own 404 instead of 405.
+        app.mount("/ui", StaticFiles(directory=STATIC_DIR, html=True), name="static")
+
+        @app.get("/", include_in_schema=False)
+        def dashboard() -> RedirectResponse:
+            return RedirectResponse("/ui/")
     return app

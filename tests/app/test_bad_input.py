@@ -63,17 +63,7 @@ def _session_body(client: TestClient, identifier: str = "MRN-S") -> dict[str, An
         ("POST", "/api/sessions/{}/start", "session_id"),
         ("GET", "/api/users/{}", "user_id"),
         ("DELETE", "/api/auth/tokens/{}", "token_id"),
-        pytest.param(
-            "GET",
-            "/api/sessions/{}/telemetry",
-            "session_id",
-            marks=pytest.mark.xfail(
-                raises=OverflowError,
-                strict=True,
-                reason="reported: app/api/routes/telemetry.py takes an unbounded session_id, "
-                "and 2**63 overflows sqlite3 (a 500); drop this mark when it is bounded",
-            ),
-        ),
+        ("GET", "/api/sessions/{}/telemetry", "session_id"),
     ],
 )
 def test_an_id_past_the_range_is_a_422_not_a_500(

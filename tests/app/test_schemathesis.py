@@ -36,7 +36,6 @@ from hypothesis import HealthCheck, settings
 from schemathesis.specs.openapi.checks import (
     allow_header_conformance,
     positive_data_acceptance,
-    status_code_conformance,
 )
 from sqlalchemy import update
 from sqlalchemy.orm import Session, sessionmaker
@@ -251,9 +250,6 @@ SEMANTIC_422 = {
 }
 """Operations where a schema-valid request may fairly be refused (positive_data_acceptance
 would call every such 422 a bug)."""
-UNDOCUMENTED_STATUS = {"GET /api/sessions/{session_id}/telemetry"}
-"""Known and reported: answers 401 and 404 that its OpenAPI does not list (its owner is
-adding them); every other check still runs on it."""
 
 
 def _call_and_check(case: Any, clinic: Clinic) -> None:
@@ -264,8 +260,6 @@ def _call_and_check(case: Any, clinic: Clinic) -> None:
     excluded = list(EXCLUDED)
     if case.operation.label in SEMANTIC_422:
         excluded.append(positive_data_acceptance)
-    if case.operation.label in UNDOCUMENTED_STATUS:
-        excluded.append(status_code_conformance)
     case.validate_response(
         response,
         additional_checks=[the_caller_stays_signed_in, validation_errors_name_the_field],

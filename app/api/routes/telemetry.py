@@ -5,10 +5,11 @@ from __future__ import annotations
 
 from typing import Annotated, Literal
 
-from fastapi import APIRouter, HTTPException, Query, status
+from fastapi import APIRouter, HTTPException, Path, Query, status
 from fastapi.responses import StreamingResponse
 
 from app.api.deps import CurrentUser, ServicesDep
+from app.schemas.common import MAX_ID, errors
 from app.telemetry_query import csv_stream, iter_telemetry, json_stream
 
 router = APIRouter(prefix="/api/sessions", tags=["telemetry"])
@@ -20,11 +21,12 @@ router = APIRouter(prefix="/api/sessions", tags=["telemetry"])
         200: {
             "description": "CSV (`text/csv`) or JSON (`{session_id, columns, rows}`)",
             "content": {"text/csv": {}, "application/json": {}},
-        }
+        },
+        **errors(401, 404),
     },
 )
 def session_telemetry(
-    session_id: int,
+    session_id: Annotated[int, Path(ge=1, le=MAX_ID)],
     services: ServicesDep,
     _user: CurrentUser,
     format: Literal["json", "csv"] = "json",
