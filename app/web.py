@@ -72,6 +72,16 @@ def build_services(settings: Settings) -> Services:
 
 
 async def _start_runtime(services: Services) -> None:
+    import sys
+
+    import anyio.to_thread
+
+    from app.db.engine import THREADPOOL_TOKENS
+
+    # Fair GIL hand-over (5 ms by default) keeps the heartbeat and the recorder timely
+    # while request threads are busy; a bounded thread pool keeps their number sane.
+    sys.setswitchinterval(0.001)
+    anyio.to_thread.current_default_thread_limiter().total_tokens = THREADPOOL_TOKENS
     from app.services.engine_service import EngineService, engine_config
     from app.services.recorder import SessionRecorder, mark_interrupted
 

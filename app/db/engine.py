@@ -15,6 +15,12 @@ from sqlalchemy import Engine, create_engine, event
 from sqlalchemy.engine import make_url
 from sqlalchemy.orm import Session, sessionmaker
 
+THREADPOOL_TOKENS = 24
+"""Worker threads for sync routes (anyio's default is 40): fewer threads contend less for
+the GIL with the recorder and the engine heartbeat, and the pool below covers them."""
+POOL_SIZE = 2 * THREADPOOL_TOKENS
+POOL_OVERFLOW = 16
+
 
 def _sqlite_pragmas(dbapi_conn: Any, _record: Any) -> None:
     cur = dbapi_conn.cursor()
@@ -30,7 +36,16 @@ def make_engine(url: str) -> Engine:
     if parsed.get_backend_name() == "sqlite":
         if parsed.database and parsed.database != ":memory:":
             Path(parsed.database).parent.mkdir(parents=True, exist_ok=True)
-        engine = create_engine(url, connect_args={"check_same_thread": False})
+        # A connection per worker thread: FastAPI runs sync routes on anyio's pool (limited
+        # to THREADPOOL_TOKENS by the app) and may validate a response in a second call
+        # while the route's session still holds its connection; the default pool (5 + 10)
+        # ran dry under 50 clients and requests waited 30 s for a connection.
+        engine = create_engine(
+            url,
+            connect_args={"check_same_thread": False},
+            pool_size=POOL_SIZE,
+            max_overflow=POOL_OVERFLOW,
+        )
         event.listen(engine, "connect", _sqlite_pragmas)
         return engine
     return create_engine(url, pool_pre_ping=True)

@@ -61,6 +61,8 @@ class EngineService:
         self.started_at = 0.0
         self.restarts = 0
         self.last_error = ""
+        self.heartbeat_realtime = False
+        """Whether the heartbeat thread got SCHED_FIFO (see :func:`_raise_thread_priority`)."""
 
     # -- life cycle ------------------------------------------------------------------------
     def start_blocking(self) -> None:
@@ -88,6 +90,7 @@ class EngineService:
         return await asyncio.to_thread(self.stop_blocking)
 
     def _beat_loop(self) -> None:
+        self.heartbeat_realtime = _raise_thread_priority()
         while not self._stop.wait(HEARTBEAT_PERIOD_S):
             handle = self.handle
             if handle is None:
@@ -163,6 +166,7 @@ class EngineService:
             "sched_fifo": st.sched_fifo,
             "memory_locked": st.memory_locked,
             "restarts": self.restarts,
+            "heartbeat_realtime": self.heartbeat_realtime,
             "error": self.last_error,
             # Percentiles over the last 10 s, from the ticks' own lateness in the ring
             # (the engine does not compute them: a histogram scan is too slow for a tick).
@@ -192,6 +196,22 @@ class EngineService:
             if time.monotonic() > deadline:
                 return state
             await asyncio.sleep(0.02)
+
+
+def _raise_thread_priority() -> bool:
+    """Give the calling (heartbeat) thread SCHED_FIFO priority 10, below the engine's 80.
+
+    Under API load the web process has dozens of busy threads; an ordinary heartbeat
+    thread then waited > 0.5 s for the CPU and the GIL, and the engine, hearing no beat,
+    stopped the patient's session (bench api found it). Woken first, the thread takes the
+    GIL at the next switch interval (set to 1 ms by the app). Falls back silently where
+    real-time scheduling is not permitted.
+    """
+    try:
+        os.sched_setscheduler(threading.get_native_id(), os.SCHED_FIFO, os.sched_param(10))
+    except (OSError, AttributeError):
+        return False
+    return True
 
 
 def engine_config(rig: str, port: str | None, rate_hz: float) -> EngineConfig:
