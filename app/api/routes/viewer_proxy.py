@@ -1,0 +1,228 @@
+"""``/viewer/``: the 3-D view behind the login, and ``POST /api/sessions/{id}/replay``.
+
+The viser server listens on loopback only and has no login of its own, so the browser
+reaches it through here: every HTTP request under ``/viewer/`` (its client is one
+``index.html``) and its WebSocket, each only for a signed-in user (the login cookie, which
+the browser sends for the iframe and for the WebSocket alike; or a bearer token).
+
+Where the WebSocket lands: viser's client connects to its own page's URL with the scheme
+swapped, the query dropped and one trailing slash cut, so the page ``/viewer/`` opens
+``ws://…/viewer`` (and ``/viewer/index.html`` opens ``ws://…/viewer/index.html``). Both
+``/viewer`` and everything below it accept a WebSocket; viser itself ignores the path. Its
+client offers the subprotocol ``viser-v<version>``: the proxy connects upstream offering
+the same, accepts the browser with the one viser chose, and relays binary and text frames
+both ways until either side closes (its close code is passed on: viser refuses a client
+of another version with 1002). A WebSocket from another origin is refused (the cookie is
+SameSite=Strict already; this also covers a bearer token pasted into a hostile page).
+"""
+
+from __future__ import annotations
+
+import asyncio
+import contextlib
+from typing import Annotated, Any, cast
+from urllib.parse import urlsplit
+
+import httpx
+from fastapi import APIRouter, HTTPException, Path, Query, Request, WebSocket, status
+from fastapi.responses import JSONResponse, RedirectResponse, Response
+from pydantic import BaseModel, Field
+from starlette.concurrency import run_in_threadpool
+from starlette.requests import HTTPConnection
+from websockets.asyncio.client import ClientConnection, connect
+from websockets.exceptions import ConnectionClosed, InvalidHandshake
+from websockets.typing import Subprotocol
+
+from app.api.deps import CurrentUser, ServicesDep
+from app.security.auth import resolve_principal
+from app.services.container import Services
+
+router = APIRouter()
+
+PREFIX = "/viewer"
+UPSTREAM_TIMEOUT_S = 10.0
+PASSED_HEADERS = ("content-type", "content-encoding", "content-length", "last-modified")
+MAX_ID = 2**53 - 1
+
+
+class ViewerError(BaseModel):
+    detail: str = Field(examples=["session 42 not found"])
+
+
+class ReplayStarted(BaseModel):
+    """The replay now playing in the 3-D view (for every viewer)."""
+
+    session_id: int
+    samples: int = Field(description="telemetry samples played (decimated to the frame rate)")
+    duration_s: float = Field(description="session time covered [s]")
+    speed: float = Field(description="playback speed [×]")
+
+
+def _signed_in(conn: HTTPConnection, services: Services) -> bool:
+    with services.session_factory() as db:
+        return resolve_principal(cast(Request, conn), db) is not None
+
+
+def _upstream_port(services: Services) -> int | None:
+    viewer = services.viewer
+    return int(viewer.port) if viewer is not None else None
+
+
+# -- HTTP ---------------------------------------------------------------------------------
+@router.get(PREFIX, include_in_schema=False)
+async def viewer_root(request: Request) -> Response:
+    query = request.url.query
+    return RedirectResponse(f"{PREFIX}/" + (f"?{query}" if query else ""), status_code=307)
+
+
+@router.api_route(f"{PREFIX}/{{path:path}}", methods=["GET", "HEAD"], include_in_schema=False)
+async def viewer_http(request: Request, path: str) -> Response:
+    services: Services = request.app.state.services
+    if not await run_in_threadpool(_signed_in, request, services):
+        if "text/html" in request.headers.get("accept", ""):
+            return RedirectResponse("/", status_code=303)  # the sign-in page
+        return JSONResponse({"detail": "not signed in"}, 401, {"WWW-Authenticate": "Bearer"})
+    port = _upstream_port(services)
+    if port is None:
+        return JSONResponse({"detail": "the 3-D view is not running"}, 503)
+    headers = {"accept-encoding": request.headers.get("accept-encoding", "identity")}
+    url = f"http://127.0.0.1:{port}/{path}"  # always GET: viser's server answers no HEAD
+    try:
+        async with httpx.AsyncClient(timeout=UPSTREAM_TIMEOUT_S) as http:
+            upstream = await http.send(
+                http.build_request("GET", url, params=request.query_params, headers=headers),
+                stream=True,
+            )
+            body = b"".join([chunk async for chunk in upstream.aiter_raw()])  # as sent: gzip
+            await upstream.aclose()
+    except httpx.HTTPError as exc:
+        return JSONResponse({"detail": f"the 3-D view did not answer: {exc}"}, 502)
+    passed = {k: v for k, v in upstream.headers.items() if k.lower() in PASSED_HEADERS}
+    passed["cache-control"] = "private, no-cache"
+    return Response(body, upstream.status_code, passed)
+
+
+# -- WebSocket ------------------------------------------------------------------------------
+async def _refuse(ws: WebSocket, status_code: int, detail: str) -> None:
+    """Refuse the handshake with an HTTP answer where the server can send one."""
+    if "websocket.http.response" in ws.scope.get("extensions", {}):
+        await ws.send_denial_response(JSONResponse({"detail": detail}, status_code))
+    else:
+        await ws.close(code=1008 if status_code < 500 else 1011, reason=detail)
+
+
+def _cross_origin(ws: WebSocket) -> bool:
+    origin = ws.headers.get("origin")
+    return origin is not None and urlsplit(origin).netloc != ws.headers.get("host")
+
+
+@router.websocket(PREFIX)
+@router.websocket(f"{PREFIX}/{{path:path}}")
+async def viewer_ws(ws: WebSocket) -> None:
+    services: Services = ws.app.state.services
+    if _cross_origin(ws):
+        return await _refuse(ws, 403, "cross-origin WebSocket refused")
+    if not await run_in_threadpool(_signed_in, ws, services):
+        return await _refuse(ws, 401, "not signed in")
+    port = _upstream_port(services)
+    if port is None:
+        return await _refuse(ws, 503, "the 3-D view is not running")
+    offered = [Subprotocol(p) for p in ws.scope.get("subprotocols", [])]
+    try:
+        upstream = await connect(
+            f"ws://127.0.0.1:{port}/",
+            subprotocols=offered or None,
+            max_size=None,  # viser's first message carries the terrain mesh
+            compression=None,  # as viser's own server: deflate costs more than it saves
+            open_timeout=UPSTREAM_TIMEOUT_S,
+        )
+    except (OSError, TimeoutError, InvalidHandshake) as exc:
+        return await _refuse(ws, 502, f"the 3-D view did not answer: {exc}")
+    async with upstream:
+        await ws.accept(subprotocol=upstream.subprotocol)
+        await _relay(ws, upstream)
+
+
+async def _relay(ws: WebSocket, upstream: ClientConnection) -> None:
+    async def to_upstream() -> None:
+        while True:
+            message = await ws.receive()
+            if message["type"] == "websocket.disconnect":
+                return
+            data = message.get("bytes")
+            await upstream.send(data if data is not None else message.get("text", ""))
+
+    async def to_browser() -> None:
+        with contextlib.suppress(ConnectionClosed):
+            async for data in upstream:
+                if isinstance(data, bytes):
+                    await ws.send_bytes(data)
+                else:
+                    await ws.send_text(data)
+
+    tasks = [asyncio.create_task(to_upstream()), asyncio.create_task(to_browser())]
+    try:
+        done, _ = await asyncio.wait(tasks, return_when=asyncio.FIRST_COMPLETED)
+    finally:
+        for task in tasks:
+            task.cancel()
+        for task in tasks:
+            with contextlib.suppress(asyncio.CancelledError, Exception):
+                await task
+    if tasks[1] in done:  # viser closed: tell the browser why
+        code = upstream.close_code or 1000
+        with contextlib.suppress(Exception):
+            await ws.close(code=code if code != 1006 else 1011, reason=upstream.close_reason or "")
+
+
+# -- replay ---------------------------------------------------------------------------------
+def _error(description: str) -> dict[str, Any]:
+    return {"model": ViewerError, "description": description}
+
+
+@router.post(
+    "/api/sessions/{session_id}/replay",
+    tags=["sessions"],
+    response_model=ReplayStarted,
+    responses={
+        401: _error("not signed in (or signed off after inactivity)"),
+        403: _error("a cookie request lacks its X-CSRF-Token"),
+        404: _error("no such session"),
+        409: _error("a session is live, nothing was recorded, or the 3-D view is off"),
+    },
+)
+async def replay_session(
+    session_id: Annotated[int, Path(ge=1, le=MAX_ID)],
+    _user: CurrentUser,
+    services: ServicesDep,
+    speed: Annotated[float, Query(ge=0.1, le=16.0, description="playback speed [×]")] = 1.0,
+) -> ReplayStarted:
+    """Play a finished session in the 3-D view from its stored telemetry, for everyone
+    watching (any signed-in user: it changes only the view). 409 while a session is live."""
+    viewer = services.viewer
+    if viewer is None:
+        exists = await run_in_threadpool(_session_exists, services, session_id)
+        if not exists:
+            raise HTTPException(status.HTTP_404_NOT_FOUND, f"session {session_id} not found")
+        raise HTTPException(status.HTTP_409_CONFLICT, "the 3-D view is off (--no-viewer)")
+    from app.services.viewer import ReplayRefused  # viser is imported only with the view on
+
+    try:
+        track = await run_in_threadpool(viewer.replay, session_id, speed)
+    except LookupError as exc:
+        raise HTTPException(status.HTTP_404_NOT_FOUND, str(exc)) from None
+    except ReplayRefused as exc:
+        raise HTTPException(status.HTTP_409_CONFLICT, str(exc)) from None
+    return ReplayStarted(
+        session_id=session_id,
+        samples=len(track.columns["t_s"]),
+        duration_s=round(track.duration_s, 3),
+        speed=track.speed,
+    )
+
+
+def _session_exists(services: Services, session_id: int) -> bool:
+    from app.db.models import TrainingSession
+
+    with services.session_factory() as db:
+        return db.get(TrainingSession, session_id) is not None
