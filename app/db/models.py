@@ -104,7 +104,7 @@ class LoginSession(Base):
     created_at: Mapped[dt.datetime] = mapped_column(default=utcnow)
     last_seen_at: Mapped[dt.datetime] = mapped_column(default=utcnow)
     ended_at: Mapped[dt.datetime | None] = mapped_column(default=None)
-    user: Mapped[User] = relationship()
+    user: Mapped[User] = relationship(lazy="joined")  # every request needs it
 
 
 class ApiToken(Base):
@@ -118,7 +118,7 @@ class ApiToken(Base):
     created_at: Mapped[dt.datetime] = mapped_column(default=utcnow)
     last_used_at: Mapped[dt.datetime | None] = mapped_column(default=None)
     revoked: Mapped[bool] = mapped_column(Boolean, default=False)
-    user: Mapped[User] = relationship()
+    user: Mapped[User] = relationship(lazy="joined")  # every request needs it
 
 
 class Patient(Base):
@@ -133,7 +133,10 @@ class Patient(Base):
     created_at: Mapped[dt.datetime] = mapped_column(default=utcnow)
     updated_at: Mapped[dt.datetime] = mapped_column(default=utcnow, onupdate=utcnow)
     wheelchairs: Mapped[list[Wheelchair]] = relationship(
-        back_populates="patient", cascade="all, delete-orphan", order_by="Wheelchair.id"
+        back_populates="patient",
+        cascade="all, delete-orphan",
+        order_by="Wheelchair.id",
+        lazy="selectin",  # a patient list is two queries, not one per patient
     )
 
 

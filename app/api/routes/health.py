@@ -21,12 +21,18 @@ def health(services: ServicesDep) -> dict[str, Any]:
             db.execute(text("SELECT 1"))
             bind = db.get_bind()
             database = {"ok": True, "backend": bind.dialect.name}
-            try:
-                from app.db.migrate import current_revision
+            # Checked at start-up (the app refuses an out-of-date schema) and fixed while
+            # it runs: read once, not per probe (an Alembic context costs milliseconds).
+            revision = services.extras.get("schema_revision")
+            if revision is None:
+                try:
+                    from app.db.migrate import current_revision
 
-                database["revision"] = current_revision(bind)  # type: ignore[arg-type]
-            except Exception as exc:  # a probe reports, it never fails
-                database["revision_error"] = str(exc)
+                    revision = current_revision(bind)  # type: ignore[arg-type]
+                    services.extras["schema_revision"] = revision
+                except Exception as exc:  # a probe reports, it never fails
+                    database["revision_error"] = str(exc)
+            database["revision"] = revision
     except Exception as exc:
         database["error"] = str(exc)
     engine = services.engine.status() if services.engine is not None else {"state": "none"}
