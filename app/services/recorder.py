@@ -23,6 +23,7 @@ from sqlalchemy import CursorResult, func, insert, select, update
 from sqlalchemy.orm import Session
 
 from app.db.models import SessionEvent, TelemetryChunk, TrainingSession
+from app.services.scenarios import built
 from app.services.telemetry_batch import SessionTrack, TelemetryBatch
 from app.telemetry_codec import N_COLUMNS
 
@@ -120,6 +121,7 @@ class SessionRecorder:
             if row is None:
                 raise ValueError(f"no session {session_id} to record into")
             t0 = row.engine_t0_s
+            goals = _goals_of(row)
             floor = db.scalar(
                 select(func.max(TelemetryChunk.seq_last)).where(
                     TelemetryChunk.session_id == session_id
@@ -131,7 +133,9 @@ class SessionRecorder:
                     return
                 raise ValueError(f"already recording session {self._track.session_id}")
             self._collect()  # what the ring holds predates the session: dropped
-            self._track = SessionTrack(session_id, t0, -1 if floor is None else int(floor))
+            self._track = SessionTrack(
+                session_id, t0, -1 if floor is None else int(floor), goals=goals
+            )
 
     def detach(self) -> RecordingCounts | None:
         """Record the last samples and stop; this attachment's counts (None: none attached)."""
@@ -261,6 +265,17 @@ class SessionRecorder:
             db.execute(insert(TelemetryChunk), b.chunks)
         if b.events:
             db.execute(insert(SessionEvent), b.events)
+
+
+def _goals_of(row: TrainingSession) -> tuple[tuple[str, float, float, float], ...]:
+    """The session's goals for goal events; none if its scenario cannot be built (it could
+    not have been run either, and recording must go on)."""
+    try:
+        scenario = built(row.scenario)
+    except (ValueError, OSError) as exc:
+        log.warning("session %s: no goal events, its scenario does not build: %s", row.id, exc)
+        return ()
+    return tuple((g.name, g.x_m, g.y_m, g.radius_m) for g in scenario.goals)
 
 
 def mark_interrupted(session_factory: Callable[[], Session]) -> list[int]:

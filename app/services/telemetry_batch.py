@@ -23,6 +23,8 @@ from engine.live.loop import FAULT_CODES, STATE_CODES
 STATE_NAMES = {code: name for name, code in STATE_CODES.items()}
 FAULT_NAMES = {code: name for name, code in FAULT_CODES.items()}
 T_COL, STATE_COL, FAULT_COL = COLUMNS.index("t_s"), COLUMNS.index("state"), COLUMNS.index("fault")
+X_COL, Y_COL = COLUMNS.index("x_m"), COLUMNS.index("y_m")
+RUNNING = STATE_CODES["running"]
 CHUNK_MAX_SAMPLES = 5000
 MAX_GAP_EVENTS = 10
 """Gap events per block; more gaps than this are summed up in one more event."""
@@ -107,6 +109,9 @@ class SessionTrack:
     samples: int = 0
     lost: int = 0
     stale_reported: bool = False
+    goals: tuple[tuple[str, float, float, float], ...] = ()
+    """The scenario's goals as (name, x_m, y_m, radius_m): each an event when first reached."""
+    reached: set[str] = field(default_factory=set)
 
     def take(self, rows: NDArray[np.float64]) -> TelemetryBatch:
         """Chunks and events for rows ``(seq, *TELEMETRY_FIELDS)`` drained in seq order."""
@@ -129,6 +134,7 @@ class SessionTrack:
             self.engine_t0_s = batch.engine_t0_s = float(rows[0, T_COL])
         self._gaps(batch, rows)
         self._changes(batch, rows)
+        self._goals(batch, rows)
         self._pack(batch, rows)
         self.samples += batch.samples
         self.lost += batch.lost
@@ -189,6 +195,20 @@ class SessionTrack:
                 self.state = int(codes[-1])
             else:
                 self.fault = int(codes[-1])
+
+    def _goals(self, batch: TelemetryBatch, rows: NDArray[np.float64]) -> None:
+        """A goal is reached at the first running sample within its radius."""
+        if len(self.reached) == len(self.goals):
+            return
+        running = rows[:, STATE_COL] == RUNNING
+        for name, x_m, y_m, radius_m in self.goals:
+            if name in self.reached:
+                continue
+            near = running & (np.hypot(rows[:, X_COL] - x_m, rows[:, Y_COL] - y_m) <= radius_m)
+            hits = np.flatnonzero(near)
+            if len(hits):
+                self.reached.add(name)
+                self._event(batch, rows[hits[0]], "goal", f"goal {name!r} reached", goal=name)
 
     def _pack(self, batch: TelemetryBatch, rows: NDArray[np.float64]) -> None:
         t0 = self.engine_t0_s

@@ -301,3 +301,25 @@ def test_a_real_channel_overrun_is_a_gap(db: sessionmaker[Session]) -> None:
         assert gap.message == "37 samples lost (seq 10…46)"
     finally:
         channel.close()
+
+
+def test_goal_reached_once_at_the_first_running_sample_inside_its_radius() -> None:
+    import numpy as np
+
+    from app.services.telemetry_batch import SessionTrack
+    from app.telemetry_codec import COLUMNS
+    from engine.live.loop import STATE_CODES
+
+    rows = np.zeros((6, len(COLUMNS)))
+    rows[:, 0] = np.arange(6)  # seq
+    rows[:, COLUMNS.index("t_s")] = 0.001 * np.arange(6)
+    rows[:, COLUMNS.index("x_m")] = [7.0, 8.9, 9.2, 9.6, 10.0, 10.4]
+    rows[:, COLUMNS.index("state")] = STATE_CODES["running"]
+    rows[1, COLUMNS.index("state")] = STATE_CODES["paused"]  # inside, but not running
+    track = SessionTrack(1, goals=(("end", 10.0, 0.0, 1.0),))
+    events = [e for e in track.take(rows).events if e["kind"] == "goal"]
+    # 8.9 m is 1.1 m away; seq 1 (paused) would not count anyway; seq 2 at 9.2 m: 0.8 m.
+    assert [(e["message"], e["t_s"]) for e in events] == [("goal 'end' reached", 0.002)]
+    more = rows.copy()
+    more[:, 0] += 6
+    assert not [e for e in track.take(more).events if e["kind"] == "goal"]  # only once
