@@ -1,0 +1,226 @@
+// The live page's side panels: the fault panel, keyboard driving, the 3-D view frame,
+// the route map with the chair on it, and the event log. Each returns its element and an
+// update function the page calls (throttled) from its animation frame.
+
+import { api } from "../api.js";
+import { auth } from "../auth.js";
+import { fmt, h, fill } from "../dom.js";
+import { DRIVE_KEYS, startDriving } from "../drive.js";
+import { watchFrameForEstop } from "../estop.js";
+import { CLEAR_STEPS, describeFault } from "../faults.js";
+import { drawMarker, drawScenario } from "../scenario-map.js";
+
+// ---- fault panel --------------------------------------------------------------------
+
+export function faultPanel(onCleared) {
+  const title = h("h2", { id: "fault-title", "data-testid": "fault-title" }, "Rig: no fault");
+  const what = h("p", { id: "fault-what", "data-testid": "fault-what" });
+  const confirm = h("input", { type: "checkbox", id: "fault-confirm", "data-testid": "fault-confirm" });
+  const clearBtn = h("button", { type: "button", class: "primary", id: "fault-clear", "data-testid": "fault-clear", disabled: true }, "Clear fault");
+  const result = h("p", { id: "fault-clear-result", "data-testid": "fault-clear-result", role: "alert", hidden: true });
+  const detail = h("div", { class: "fault-detail", hidden: true },
+    h("div", {}, what, h("ol", { class: "steps" }, CLEAR_STEPS.map((s) => h("li", {}, s)))),
+    h("div", { class: "stack-tight" },
+      auth.canWrite
+        ? [h("label", { for: "fault-confirm", class: "checkbox" }, confirm, " I have checked the patient and the rig, and the cause is gone."),
+           h("div", { class: "actions" }, clearBtn)]
+        : h("p", { class: "muted" }, "Clearing a fault needs a clinician (your role is observer).")));
+  const el = h("section", { class: "card fault-panel", id: "fault-panel", "data-testid": "fault-panel", "data-state": "ok", "aria-labelledby": "fault-title" }, title, detail, result);
+  confirm.addEventListener("change", () => { clearBtn.disabled = !confirm.checked; });
+  clearBtn.addEventListener("click", async () => {
+    clearBtn.disabled = true;
+    result.hidden = false;
+    result.className = "";
+    result.textContent = "Clearing…";
+    try {
+      const reply = await api("POST", "/api/faults/clear");
+      result.textContent = `Cleared: the engine is ${reply.engine_state}. Resume re-homes and calibrates; Stop ends the session.`;
+      result.className = "ok-text";
+      confirm.checked = false;
+      onCleared();
+    } catch (err) {
+      result.textContent = err.status === 409 ? `Not cleared: ${err.message}` : `Not cleared: ${err.message}`;
+      result.className = "error-text";
+      clearBtn.disabled = !confirm.checked;
+    }
+  });
+  let last = "";
+  return {
+    el,
+    update(latest) {
+      const state = latest ? latest.engine_state : "";
+      const fault = latest ? latest.fault : "";
+      const active = state === "fault" || state === "estop";
+      const key = `${active}|${state}|${fault}`;
+      if (key === last) return;
+      last = key;
+      el.dataset.state = active ? "fault" : "ok";
+      el.classList.toggle("alarm", active);
+      detail.hidden = !active;
+      if (active) {
+        if (result.className === "ok-text") result.hidden = true;
+        const [name, does] = describeFault(fault, state);
+        title.textContent = `${state === "estop" ? "E-STOP" : "Fault"}: ${name}${fault ? ` (${fault})` : ""}`;
+        what.textContent = does;
+      } else {
+        title.textContent = "Rig: no fault";
+        // Keep "Cleared" in view until the rig runs again; an old refusal goes at once.
+        if (result.className !== "ok-text" || state === "running") result.hidden = true;
+      }
+    },
+  };
+}
+
+// ---- keyboard driving ---------------------------------------------------------------
+
+export function drivePanel(rigKind) {
+  const status = h("p", { id: "drive-status", "data-testid": "drive-status", class: "muted", role: "status" });
+  const caps = new Map();
+  const enable = h("input", { type: "checkbox", id: "drive-enable", "data-testid": "drive-enable", checked: rigKind === "sim" });
+  const keys = h("div", { class: "keys", role: "group", "aria-label": "Hand-rim keys" },
+    DRIVE_KEYS.map((k) => {
+      const cap = h("button", { type: "button", class: `keycap key-${k.key}`, "data-testid": `drive-key-${k.key}`, "aria-pressed": "false", "aria-label": `${k.label}: ${k.action}` },
+        h("kbd", {}, k.label), h("span", {}, k.action));
+      caps.set(k.key, cap);
+      return cap;
+    }));
+  const el = h("section", { class: "card drive-panel", id: "drive-panel", "data-testid": "drive-panel", "aria-labelledby": "drive-title" },
+    h("h2", { id: "drive-title" }, "Keyboard driving (simulated rig)"),
+    rigKind === "sim"
+      ? h("p", { class: "muted" }, "Hold a key to push the hand rims: the sim rig only, at most 20 N·m, each push lasting 0.25 s unless repeated. Keys work anywhere on this page except in a text field.")
+      : h("p", { class: "muted" }, `The rig is “${rigKind || "unknown"}”: keyboard hands drive the simulated rig only.`),
+    h("label", { class: "checkbox", for: "drive-enable" }, enable, " Keyboard driving on"),
+    keys, status);
+  const driver = startDriving(({ held, sending, error }) => {
+    for (const [key, cap] of caps) {
+      const down = held.has(key);
+      cap.classList.toggle("down", down);
+      cap.setAttribute("aria-pressed", String(down));
+    }
+    status.textContent = error ? `Refused: ${error}` : sending ? `Pushing: ${[...held].map((k) => k.toUpperCase()).join(" + ")}` : enable.checked ? "Ready." : "Off.";
+    status.className = error ? "error-text" : "muted";
+  });
+  driver.setEnabled(enable.checked && auth.canWrite);
+  enable.disabled = rigKind !== "sim" || !auth.canWrite;
+  enable.addEventListener("change", () => driver.setEnabled(enable.checked));
+  for (const [key, cap] of caps) {
+    cap.disabled = rigKind !== "sim" || !auth.canWrite;
+    cap.addEventListener("pointerdown", (e) => { e.preventDefault(); cap.setPointerCapture(e.pointerId); driver.press(key, true); });
+    cap.addEventListener("pointerup", () => driver.press(key, false));
+    cap.addEventListener("pointercancel", () => driver.press(key, false));
+    cap.addEventListener("keydown", (e) => { if (e.key === " " || e.key === "Enter") { e.preventDefault(); if (!e.repeat) driver.press(key, true); } });
+    cap.addEventListener("keyup", (e) => { if (e.key === " " || e.key === "Enter") driver.press(key, false); });
+    cap.addEventListener("blur", () => driver.press(key, false));
+  }
+  return { el, stop: () => driver.stop() };
+}
+
+// ---- 3-D view -----------------------------------------------------------------------
+
+const VIEWER_PREF = "wheelsim.viewer";
+
+/**
+ * The 3-D view, embedded from /viewer/. It can be switched off (remembered on this
+ * device, or `?viewer=off` in the page's address): on a machine without a GPU its WebGL
+ * shares the main thread with the plots.
+ */
+export function viewerPanel(query) {
+  const wanted = query.get("viewer") ? query.get("viewer") !== "off" : localStorage.getItem(VIEWER_PREF) !== "off";
+  const frame = h("iframe", { src: wanted ? "/viewer/" : "about:blank", id: "viewer-frame", "data-testid": "viewer-frame", title: "3-D view of the rig and the route" });
+  const note = h("p", { class: "viewer-note", id: "viewer-note", hidden: true, role: "status" });
+  const toggle = h("input", { type: "checkbox", id: "viewer-toggle", "data-testid": "viewer-toggle", checked: wanted });
+  watchFrameForEstop(frame);
+  const el = h("section", { class: "card viewer-panel", "aria-labelledby": "viewer-title" },
+    h("div", { class: "panel-head" },
+      h("h2", { id: "viewer-title" }, "3-D view"),
+      h("a", { href: "/viewer/", target: "_blank", rel: "noopener", id: "viewer-fullscreen", "data-testid": "viewer-fullscreen" }, "Full screen (new tab)")),
+    h("label", { class: "checkbox viewer-toggle", for: "viewer-toggle" }, toggle, " Show the 3-D view here"),
+    h("div", { id: "viewer", "data-testid": "viewer", class: "viewer" }, frame, note));
+  const show = (on) => {
+    if (!on) {
+      frame.setAttribute("src", "about:blank");
+      note.textContent = "The 3-D view is switched off on this page.";
+      note.hidden = false;
+      return;
+    }
+    note.hidden = true;
+    if (frame.getAttribute("src") !== "/viewer/") frame.src = "/viewer/";
+    fetch("/viewer/", { credentials: "same-origin" }).then((r) => {
+      if (!r.ok) {
+        note.textContent = `The 3-D view is not available yet (/viewer/ answers ${r.status}).`;
+        note.hidden = false;
+      }
+    }).catch(() => {});
+  };
+  toggle.addEventListener("change", () => {
+    localStorage.setItem(VIEWER_PREF, toggle.checked ? "on" : "off");
+    show(toggle.checked);
+  });
+  show(wanted);
+  return { el };
+}
+
+// ---- route map ----------------------------------------------------------------------
+
+export function mapPanel(scenario) {
+  const canvas = h("canvas", { id: "live-map", "data-testid": "live-map", class: "map small", role: "img", "aria-label": `Route of ${scenario.title}, with the chair's position` });
+  const el = h("section", { class: "card map-panel", "aria-labelledby": "map-title" },
+    h("h2", { id: "map-title" }, `Route: ${scenario.title}`), canvas);
+  const base = document.createElement("canvas");
+  let view = null;
+  const redrawBase = () => {
+    view = drawScenario(base, scenario, { width: canvas.clientWidth, height: canvas.clientHeight });
+    canvas.width = base.width;
+    canvas.height = base.height;
+  };
+  const observer = new ResizeObserver(redrawBase);
+  observer.observe(canvas);
+  return {
+    el,
+    update(latest, showChair) {
+      if (!view || !canvas.width) return;
+      const ctx = canvas.getContext("2d");
+      ctx.setTransform(1, 0, 0, 1, 0, 0);
+      ctx.drawImage(base, 0, 0);
+      if (showChair && latest) {
+        const dpr = canvas.width / Math.max(1, canvas.clientWidth);
+        ctx.setTransform(dpr, 0, 0, dpr, 0, 0);
+        drawMarker(ctx, view, latest.x_m, latest.y_m, latest.heading_rad);
+      }
+    },
+    stop: () => observer.disconnect(),
+  };
+}
+
+// ---- event log ----------------------------------------------------------------------
+
+const MAX_SHOWN = 40;
+
+export function eventLog() {
+  const list = h("ol", { id: "event-log", "data-testid": "event-log", class: "events", reversed: true });
+  const el = h("section", { class: "card events-panel", "aria-labelledby": "events-title", role: "log" },
+    h("h2", { id: "events-title" }, "Events"), list);
+  const items = [];
+  const render = () => fill(list, items.length ? items.slice(-MAX_SHOWN).reverse().map(item) : h("li", { class: "muted" }, "No events yet."));
+  render();
+  return {
+    el,
+    set(events) {
+      items.splice(0, items.length, ...events);
+      render();
+    },
+    add(event) {
+      items.push(event);
+      render();
+    },
+  };
+}
+
+function item(ev) {
+  const when = ev.at ? fmt.time(ev.at) : fmt.time(new Date().toISOString());
+  return h("li", { class: `event kind-${ev.kind}` },
+    h("span", { class: "when" }, when), " ",
+    h("span", { class: "kind" }, ev.kind), " ",
+    h("span", {}, ev.message),
+    Number.isFinite(ev.t_s) ? h("span", { class: "muted" }, ` (t = ${fmt.duration(ev.t_s)})`) : null);
+}
