@@ -1,9 +1,11 @@
 """The live control loop: one tick every period, against absolute deadlines.
 
 Each tick, in this order (ros2_control's read → update → write, with the measured time):
-read the driver → commands from the app → estimate + virtual chair + haptics (only while
-running) → supervisor clamps or replaces the command → write the driver → the virtual
-rider's hands (sim rig) → one telemetry sample into the shared ring. Nothing in a tick
+read the driver (platform encoders re-zeroed, the deck's attitude by forward kinematics)
+→ commands from the app → estimate + virtual chair + haptics and the platform's set-points
+(only while running; homing set-points while homing) → supervisor clamps or replaces the
+command → write the driver → the virtual rider's hands (sim rig) → one telemetry sample
+into the shared ring. Nothing in a tick
 does I/O but the driver and the shared block, designs gains or allocates more than a few
 small tuples; session set-up (scenario, gains, calibration) happens in :meth:`load` and
 in the homing state, never in a running tick.
@@ -24,6 +26,13 @@ from engine.haptics import HapticRenderer
 from engine.live.channel import Channel, EngineStatus
 from engine.live.rtsched import JitterStats, sleep_until_ns
 from engine.params import SimParams
+from engine.platform import (
+    HomingOutcome,
+    PlatformConfig,
+    PlatformController,
+    default_platform,
+    rig_platform,
+)
 from engine.rider import VirtualRider
 from engine.safety_limits import FaultCode, SafetyLimits
 from engine.scenario import Scenario
@@ -47,15 +56,31 @@ TEST_STALL_MAX_TICKS = 10_000
 TEST_STALL_MAX_MS = 20.0
 
 
-def make_supervisor(params: SimParams, dt_s: float, actuator_count: int) -> Supervisor:
+def make_supervisor(
+    params: SimParams,
+    dt_s: float,
+    actuator_count: int,
+    platform: PlatformConfig | None = None,
+) -> Supervisor:
     """The supervisor for this rig: torque limits from the rig parameters; the platform's
-    level position at mid-stroke until the platform issue computes it from kinematics."""
+    level set-points from its kinematics, its stroke and lever arm from its geometry
+    (``platform`` None: the default platform for that many actuators)."""
+    config = platform if platform is not None else default_platform(actuator_count)
+    if config is None:
+        limits = SafetyLimits(
+            torque_soft_limit_nm=params.rig.motor_torque_limit_nm,
+            torque_hard_limit_nm=1.25 * params.rig.motor_torque_limit_nm,
+        )
+        return Supervisor(limits, (), dt_s, params.rig.encoder_step_m)
     limits = SafetyLimits(
         torque_soft_limit_nm=params.rig.motor_torque_limit_nm,
         torque_hard_limit_nm=1.25 * params.rig.motor_torque_limit_nm,
+        tilt_limit_rad=config.tilt_limit_rad,
+        tilt_rate_limit_radps=config.tilt_rate_limit_radps,
+        actuator_stroke_m=config.actuator.stroke_m,
+        actuator_lever_m=config.lever_m,
     )
-    level = (0.5 * limits.actuator_stroke_m,) * actuator_count
-    return Supervisor(limits, level, dt_s, params.rig.encoder_step_m)
+    return Supervisor(limits, config.level_extensions_m, dt_s, params.rig.encoder_step_m)
 
 
 @dataclass
@@ -91,6 +116,7 @@ class LiveLoop:
         rate_hz: float,
         on_load: Callable[[str], LoopSession] | None = None,
         test_hooks: bool = False,
+        platform: PlatformController | None = None,
     ) -> None:
         self.driver = driver
         self.human: HandTorqueInput | None = driver if isinstance(driver, HandTorqueInput) else None
@@ -99,6 +125,11 @@ class LiveLoop:
         self.channel = channel
         self.period_ns = round(1e9 / rate_hz)
         self.dt_s = self.period_ns * 1e-9
+        if platform is None:
+            config = rig_platform(driver.name, len(supervisor.level_setpoints_m))
+            platform = PlatformController(config, self.dt_s) if config is not None else None
+        self.platform = platform
+        """The deck's pipeline (None: a rig without one); its config is the rig's own."""
         self.on_load = on_load
         self.stats = JitterStats(self.period_ns)
         self.running = True
@@ -166,6 +197,11 @@ class LiveLoop:
                     # Every session calibrates afresh (and re-homes): the last session's
                     # renderer has drifted and the rider's chair may have changed.
                     self.session.renderer = None
+                    # The new renderer starts the chair at the route's start: so must the
+                    # virtual rider (its route progress and push rhythm), or after a cleared
+                    # fault it thinks it has arrived and stops pushing.
+                    if self.session.rider is not None:
+                        self.session.rider.reset()
             if not ok:
                 self.rejected += 1
             self.channel.reply(seq, ok, STATE_CODES.get(self.supervisor.state, -1), reason)
@@ -262,8 +298,12 @@ class LiveLoop:
         left, right = cal.rim_models()
         session.renderer = HapticRenderer(session.params, session.scenario.terrain, left, right)
         session.calibration = cal.to_dict()
-        # ``homed`` follows once the platform is on its zero sensors (see _tick); a rig
-        # without actuators is there already.
+        # ``homed`` follows once the platform has found its zero sensors and re-zeroed
+        # (see _homing_step); a rig without actuators is there already.
+        platform = self.platform
+        if platform is not None:
+            platform.begin_session(session.scenario.terrain)
+            platform.start_homing()
         if not self.supervisor.level_setpoints_m:
             self.supervisor.handle("homed", clock())
         self._resume_clock(clock())
@@ -345,7 +385,12 @@ class LiveLoop:
     def _tick(self, t_s: float, now_ns: int) -> None:
         driver = self.driver
         sup = self.supervisor
+        platform = self.platform
         sensors = driver.read(t_s)
+        deck_pitch = deck_roll = 0.0
+        if platform is not None:
+            sensors = platform.correct(sensors)
+            deck_pitch, deck_roll = platform.measure(sensors.actuator_positions_m)
         self._handle_commands(t_s)
         state = sup.state
         if state == "homing" and self.session.renderer is None:
@@ -355,14 +400,19 @@ class LiveLoop:
         self._update_speed(sensors)
         homing = state == "homing"
         if homing:
-            # Calibrated: drive the platform actuators onto their zero sensors.
-            proposed = motor_command(0.0, 0.0, (0.0,) * len(sensors.actuator_positions_m))
+            # Calibrated: drive the platform actuators slowly onto their zero sensors.
+            setpoints = platform.homing_update(t_s, sensors) if platform is not None else ()
+            proposed = motor_command(0.0, 0.0, setpoints)
             speed_l, speed_r = self._speed
             chair = None
         elif state == "running" and renderer is not None:
             if sup.needs_resync:
                 self._resync(renderer, sensors)
             proposed = renderer.update(sensors)
+            if platform is not None:
+                proposed = motor_command(proposed[0], proposed[1], platform.update(renderer.chair))
+                if platform.warning:  # the first clipped target of the session
+                    sup.events.append((t_s, "warning", platform.take_warning()))
             speed_l = renderer.obs_left.speed_mps
             speed_r = renderer.obs_right.speed_mps
             chair = renderer.chair
@@ -374,12 +424,12 @@ class LiveLoop:
         hb_age = (now_ns - hb_ns) * 1e-9 if hb_counter > 0 else 0.0
         pitch = math.asin(chair.sin_pitch) if chair is not None else 0.0
         roll = math.asin(chair.sin_roll) if chair is not None else 0.0
-        final = sup.tick(t_s, sensors, proposed, speed_l, speed_r, 0.0, 0.0, self._overrun, hb_age)
-        driver.write(final)
+        final = sup.tick(
+            t_s, sensors, proposed, speed_l, speed_r, deck_pitch, deck_roll, self._overrun, hb_age
+        )
+        driver.write(final if platform is None else platform.to_rig_command(final))
         if homing and sup.state == "homing":
-            want = (1 << len(sensors.actuator_positions_m)) - 1
-            if sensors.zero_flags & want == want:
-                sup.handle("homed", t_s)
+            self._homing_step(t_s, sensors)
         hand_l, hand_r = self._hands(t_s, chair, sensors)
         exec_us = (time.monotonic_ns() - now_ns) * 1e-3
         lateness_us = (now_ns - self._deadline_ns) * 1e-3
@@ -403,12 +453,33 @@ class LiveLoop:
                 hand_r,
                 float(STATE_CODES.get(sup.state, -1)),
                 float(self.fault_number()),
-                0.0,
-                0.0,
+                deck_pitch if deck_pitch == deck_pitch else 0.0,  # NaN: FK failed, faulted
+                deck_roll if deck_roll == deck_roll else 0.0,
                 lateness_us,
                 exec_us,
             )
         )
+
+    def _homing_step(self, t_s: float, sensors: RigSensors) -> None:
+        """After a homing tick's write: re-zero once every edge is found (the frame changes
+        between two ticks), then ``homed`` on the next tick; a failed homing faults."""
+        sup = self.supervisor
+        platform = self.platform
+        if platform is None:
+            want = (1 << len(sensors.actuator_positions_m)) - 1
+            if sensors.zero_flags & want == want:
+                sup.handle("homed", t_s)
+            return
+        outcome = platform.homing_outcome()
+        if outcome is HomingOutcome.REZERO:
+            platform.rezero()
+            sup.rebase_tilt()
+        elif outcome is HomingOutcome.HOMED:
+            want = (1 << len(sensors.actuator_positions_m)) - 1
+            if sensors.zero_flags & want == want:
+                sup.handle("homed", t_s)
+        elif outcome is HomingOutcome.FAILED:
+            sup.report_fault(FaultCode.HOMING_FAILED, platform.homing_reason, t_s)
 
     def _hands(self, t_s: float, chair: object, sensors: RigSensors) -> tuple[float, float]:
         """The simulated person's hand-rim torques for the next period (sim rig only)."""
@@ -449,6 +520,8 @@ class LiveLoop:
     def _resync(self, renderer: HapticRenderer, sensors: RigSensors) -> None:
         c = renderer.chair
         renderer.reset(ChairState(c.x_m, c.y_m, c.heading_rad), sensors)
+        if self.platform is not None:
+            self.platform.reset(sensors.actuator_positions_m)
         self.supervisor.acknowledge_resync()
 
     def fault_number(self) -> int:
