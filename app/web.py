@@ -25,6 +25,7 @@ from app.api.routes import (
     health,
     live,
     patients,
+    riders,
     scenarios,
     sessions,
     telemetry,
@@ -183,7 +184,18 @@ def create_app(settings: Settings | None = None, services: Services | None = Non
     )
     app.state.services = services
     app.add_middleware(CSRFMiddleware)
-    for module in (auth, users, patients, scenarios, sessions, telemetry, control, health, live):
+    for module in (
+        auth,
+        users,
+        patients,
+        riders,
+        scenarios,
+        sessions,
+        telemetry,
+        control,
+        health,
+        live,
+    ):
         app.include_router(module.router)
     app.include_router(viewer_proxy.router)
     if (STATIC_DIR / "index.html").is_file():
@@ -194,4 +206,5 @@ def create_app(settings: Settings | None = None, services: Services | None = Non
         @app.get("/", include_in_schema=False)
         def dashboard() -> RedirectResponse:
             return RedirectResponse("/ui/")
+
     return app

@@ -12,6 +12,7 @@ from __future__ import annotations
 import functools
 import json
 import math
+import re
 from pathlib import Path
 from typing import Any
 
@@ -35,14 +36,26 @@ class ScenarioRejected(ValueError):
         self.field = field
 
 
+_PATH = re.compile(r"^[A-Za-z_][\w.\[\]]*")
+
+
+def error_path(message: str) -> list[str]:
+    """The field path at the head of an engine message, as a ``loc`` list:
+    ``terrain.segments[1].grade_pct = 40 is out of range…`` → terrain, segments, 1,
+    grade_pct; a message that names no field gives an empty path (the whole document)."""
+    head = _PATH.match(message)
+    if head is None:
+        return []
+    return re.findall(r"[A-Za-z_]\w*|\d+", head.group(0))
+
+
 def build_document(doc: dict[str, Any], name: str) -> Scenario:
     """Parse and build ``doc``; raises :class:`ScenarioRejected` naming the bad field."""
     try:
         scenario = parse_scenario(doc, name)
     except ScenarioError as exc:
         text = str(exc)
-        field = text.split(":", 1)[0] if ":" in text else "document"
-        raise ScenarioRejected(f"document.{field}", text) from None
+        raise ScenarioRejected(".".join(["document", *error_path(text)]), text) from None
     limit = PLATFORM_GRADE_LIMIT_PCT
     if scenario.max_grade_pct > limit:
         raise ScenarioRejected(

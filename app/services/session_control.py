@@ -195,9 +195,13 @@ class SessionController:
             self._event(db, row, "state", f"running ({outcome.reason})")
             db.commit()
             duration = row.planned_duration_s
-        if duration is None:
+            started = row.started_at
+        if duration is None or started is None:
             return
-        await asyncio.sleep(duration)
+        # The planned duration counts from the start call, across a re-arm after a fault:
+        # a resumed session ends when it was planned to, not a whole duration later.
+        elapsed = (utcnow() - started).total_seconds()
+        await asyncio.sleep(max(0.0, duration - elapsed))
         with self.services.session_factory() as db:
             row = db.get(TrainingSession, session_id)
             if row is not None and row.state in ACTIVE:

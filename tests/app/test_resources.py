@@ -208,3 +208,37 @@ def test_every_change_is_audited(app_client: TestClient, staff: dict[str, str]) 
         actions = [(a.username, a.action, a.target_id) for a in db.scalars(select(AuditEntry))]
     assert ("clara", "patient.create", str(p["id"])) in actions
     assert ("clara", "patient.update", str(p["id"])) in actions
+
+
+def test_live_stream_closes_when_its_login_ends(
+    app_client: TestClient, staff: dict[str, str]
+) -> None:
+    with app_client.websocket_connect("/api/live") as ws:
+        assert app_client.post("/api/auth/logout", headers=staff).status_code == 204
+        with pytest.raises(WebSocketDisconnect) as closed:
+            while True:  # no engine here: nothing arrives until the re-check closes it
+                ws.receive_json()
+        assert closed.value.code == 4401
+
+
+def test_estop_still_works_from_a_login_the_idle_logoff_ended(
+    app_client: TestClient, staff: dict[str, str]
+) -> None:
+    import datetime as dt
+
+    from sqlalchemy import update
+
+    from app.db.models import LoginSession
+
+    factory = app_client.app.state.services.session_factory  # type: ignore[attr-defined]
+    with factory() as db:
+        an_hour_ago = dt.datetime.now(dt.UTC) - dt.timedelta(hours=1)
+        db.execute(update(LoginSession).values(last_seen_at=an_hour_ago))
+        db.commit()
+    assert app_client.get("/api/me").status_code == 401  # idle: signed off (and ended)
+    assert app_client.post("/api/patients", headers=staff, json=PATIENT).status_code == 401
+    # The E-STOP still gets through (to the engine: none here, so 503, not 401) …
+    assert app_client.post("/api/estop", headers=staff).status_code == 503
+    # … but only with the login's own CSRF token: no other site can press it.
+    assert app_client.post("/api/estop").status_code == 401
+    assert app_client.post("/api/estop", headers={"X-CSRF-Token": "x" * 43}).status_code == 401

@@ -2,16 +2,52 @@
 
 from __future__ import annotations
 
-from fastapi import APIRouter, HTTPException, Request
-from pydantic import BaseModel, Field, StrictFloat
+import hmac
+from typing import Annotated
 
-from app.api.deps import CurrentUser, DbDep, ServicesDep, StaffWriter
+from fastapi import APIRouter, Depends, HTTPException, Request, status
+from pydantic import BaseModel, Field, StrictFloat
+from sqlalchemy import select
+
+from app.api.deps import DbDep, ServicesDep, StaffWriter
+from app.db.models import LoginSession, User, utcnow
 from app.schemas.common import errors
 from app.schemas.session import ControlResult
+from app.security.auth import SESSION_COOKIE, resolve_principal, token_sha256
 from app.services.session_control import ControlError, SessionController
 from engine.live.loop import HAND_COMMAND_MAX_NM, HAND_COMMAND_MAX_S
 
 router = APIRouter(prefix="/api", tags=["control"], responses=errors(401, 409, 503))
+ESTOP_GRACE_S = 12 * 3600.0
+"""A login signed off for inactivity still works the E-STOP this long (same browser, its
+CSRF token): a screen left idle beside the rig must stop it without a new sign-in."""
+
+
+def estop_user(request: Request, db: DbDep) -> User:
+    """Who presses E-STOP: any signed-in user, or the user of a login the idle logoff
+    ended in the last ``ESTOP_GRACE_S`` (cookie and its X-CSRF-Token, so no other site can
+    press it), else 401. Stopping never moves the rig; it only ever errs on the safe side."""
+    principal = resolve_principal(request, db)
+    if principal is not None:
+        return principal.user
+    token = request.cookies.get(SESSION_COOKIE)
+    if token:
+        login = db.scalar(
+            select(LoginSession).where(LoginSession.token_sha256 == token_sha256(token))
+        )
+        csrf = request.headers.get("x-csrf-token", "")
+        if (
+            login is not None
+            and login.user.active
+            and csrf
+            and hmac.compare_digest(csrf, login.csrf_token)
+            and (utcnow() - login.last_seen_at).total_seconds() <= ESTOP_GRACE_S
+        ):
+            return login.user
+    raise HTTPException(status.HTTP_401_UNAUTHORIZED, "not signed in")
+
+
+EStopUser = Annotated[User, Depends(estop_user)]
 
 
 def _ctl(services: ServicesDep) -> SessionController:
@@ -21,7 +57,7 @@ def _ctl(services: ServicesDep) -> SessionController:
 
 @router.post("/estop", response_model=ControlResult)
 async def estop(
-    db: DbDep, user: CurrentUser, services: ServicesDep, request: Request
+    db: DbDep, user: EStopUser, services: ServicesDep, request: Request
 ) -> ControlResult:
     """E-stop: motors to their safe state within a tick, whatever the session is doing.
     The fault latches; only ``POST /api/faults/clear`` by a clinician leaves it.
