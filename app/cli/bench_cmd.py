@@ -60,6 +60,19 @@ def add_parser(sub: Any) -> None:
     t.add_argument("--repeat", type=int, default=3, help="CSV export runs, median (3)")
     t.add_argument("--json", action="store_true")
     t.set_defaults(func=run_telemetry)
+    v = bsub.add_parser("viewer", help="3-D view: update rate per browser, loop jitter")
+    v.add_argument("--clients", type=int, default=10, help="browsers through /viewer (10)")
+    v.add_argument("--seconds", type=float, default=15.0, metavar="S", help="per phase (15)")
+    v.add_argument("--json", action="store_true")
+    v.set_defaults(func=run_viewer)
+
+
+def run_viewer(args: argparse.Namespace) -> int:
+    try:
+        from app.bench_viewer import run
+    except ImportError as exc:  # httpx is a dev dependency
+        raise UsageError(f"bench viewer needs {exc.name}: pip install 'wheelsim[dev]'") from None
+    return run(args)
 
 
 def run_telemetry(args: argparse.Namespace) -> int:

@@ -111,21 +111,17 @@ class RouteViewer:
         port: int = 0,
         rate_hz: float = 30.0,
         engine_rate_hz: float = 1000.0,
-        trail_points: int = 2000,
     ) -> None:
         if not (math.isfinite(rate_hz) and 1.0 <= rate_hz <= 120.0):
             raise ValueError(f"rate_hz must be within 1 to 120, got {rate_hz!r}")
-        self._factory = session_factory
-        self.engine = engine
-        self._port = port
+        self._factory, self.engine, self._port = session_factory, engine, port
         self.rate_hz, self.engine_rate_hz = float(rate_hz), float(engine_rate_hz)
-        self.frames = 0
-        """Frames pushed to the scene: one per new sample."""
+        self.frames = 0  # frames pushed to the scene: one per new sample
         self._server: viser.ViserServer | None = None
-        self._thread: threading.Thread | None = None
+        self._threads: list[threading.Thread] = []
         self._stop = threading.Event()
         self._commands: queue.SimpleQueue[tuple[Any, ...]] = queue.SimpleQueue()
-        self._trail = TrailBuffer(max_points=trail_points)
+        self._trail = TrailBuffer()
         self._scene = _Scene()
         self._cameras: dict[int, _Camera] = {}
         self._gui: dict[str, Any] = {}
@@ -153,16 +149,19 @@ class RouteViewer:
         self._build_gui(server)
         server.on_client_connect(self._client_connected)
         server.on_client_disconnect(lambda c: self._commands.put(("left", c.client_id)))
-        self._refresh_sessions()
         self._stop.clear()
-        self._thread = threading.Thread(target=self._run, name="viewer-frames", daemon=True)
-        self._thread.start()
+        self._threads = [
+            threading.Thread(target=self._run, name="viewer-frames", daemon=True),
+            threading.Thread(target=self._watch_sessions, name="viewer-sessions", daemon=True),
+        ]
+        for thread in self._threads:
+            thread.start()
         log.info("3-D view on %s:%d, served at /viewer/", HOST, self.port)
 
     def stop(self) -> None:
         self._stop.set()
-        if self._thread is not None:
-            self._thread.join(5.0)
+        for thread in self._threads:
+            thread.join(5.0)
         server, self._server = self._server, None
         if server is not None:
             server.stop()
@@ -229,8 +228,7 @@ class RouteViewer:
                 f"#{r.id} {r.scenario.name} {r.scheduled_at:%Y-%m-%d %H:%M} ({r.state})": r.id
                 for r in rows
             }
-        if "pick" in self._gui:
-            self._gui["pick"].options = tuple(self._choices) or (NO_SESSIONS,)
+        self._gui["pick"].options = tuple(self._choices) or (NO_SESSIONS,)
 
     def _client_connected(self, client: Any) -> None:
         cid = client.client_id
@@ -242,27 +240,26 @@ class RouteViewer:
     def _run(self) -> None:
         period = 1.0 / self.rate_hz
         next_frame = time.monotonic()
-        next_poll = next_status = 0.0
-        errors = 0
+        next_status, errors = 0.0, 0
         while not self._stop.is_set():
             now = time.monotonic()
             if now < next_frame:
                 self._stop.wait(next_frame - now)
                 continue
-            next_frame += period
-            if next_frame < now:  # fell behind (a scenario load): carry on, no burst
-                next_frame = now + period
+            # Absolute deadlines: a late frame is made up by the next one, but at least half
+            # a period later (viser would send both in one window); far behind, no burst.
+            next_frame = max(next_frame + period, now + 0.5 * period)
             try:
                 self._drain_commands(now)
-                if now >= next_poll:
-                    next_poll = now + SESSION_POLL_S
-                    self._poll_live()
                 sample = self._next_sample(now)
                 if sample is not None:
                     self._push(sample, now)
                 if now >= next_status:
-                    next_status = now + STATUS_PERIOD_S
-                    self._gui["status"].content = self._status_text()
+                    next_status, sc = now + STATUS_PERIOD_S, self._scene
+                    state = state_name(sc.sample["state"]) if sc.sample else "?"
+                    title = sc.assets.title if sc.assets is not None else ""
+                    text = status_text(title, sc.live_id, sc.replay, sc.sample or {}, state)
+                    self._gui["status"].content = text
             except Exception:  # the view must never take the app down: say so, go on
                 errors += 1
                 if errors <= 3 or errors % 1000 == 0:
@@ -289,22 +286,31 @@ class RouteViewer:
                     self._place_camera(cmd[1], cam, 0.0)
             elif cmd[0] == "left":
                 self._cameras.pop(cmd[1], None)
+            elif cmd[0] == "session":  # (id or None, its scenario): from the watcher
+                if cmd[2] is not None:
+                    sc.live_assets, sc.replay, sc.last_seq = cmd[2], None, -1
+                    self._show(cmd[2])
+                sc.live_id = cmd[1]
 
-    def _poll_live(self) -> None:
-        sc = self._scene
-        with self._factory() as db:
-            row = db.scalar(select(TrainingSession).where(TrainingSession.state.in_(ACTIVE)))
-            live_id = row.id if row is not None else None
-            if live_id == sc.live_id:
-                return
-            assets = self.assets_for(row.scenario) if row is not None else None
-        ended = sc.live_id is not None
-        if assets is not None:
-            sc.live_assets, sc.replay, sc.last_seq = assets, None, -1
-            self._show(assets)
-        sc.live_id = live_id  # only once shown: a failure is retried at the next poll
-        if ended:
-            self._refresh_sessions()  # the session that ended can now be replayed
+    def _watch_sessions(self) -> None:  # a thread: a slow query must never delay a frame
+        live_id: int | None = None
+        self._refresh_sessions()
+        while not self._stop.wait(SESSION_POLL_S):
+            try:
+                with self._factory() as db:
+                    row = db.scalar(
+                        select(TrainingSession).where(TrainingSession.state.in_(ACTIVE))
+                    )
+                    new_id = row.id if row is not None else None
+                    if new_id == live_id:
+                        continue
+                    assets = self.assets_for(row.scenario) if row is not None else None
+                if live_id is not None:
+                    self._refresh_sessions()  # the session that ended can be replayed now
+                live_id = new_id
+                self._commands.put(("session", live_id, assets))
+            except Exception:
+                log.exception("3-D view: looking up the running session failed")
 
     def _next_sample(self, now: float) -> dict[str, float] | None:
         sc = self._scene
@@ -332,7 +338,7 @@ class RouteViewer:
             chair.position = (x, y, z)
             chair.wxyz = chair_wxyz(heading, pitch, roll)
             chair.visible = True
-            redraw, removed = self._trail.add((x, y, z + 0.02))
+            redraw, removed = self._trail.add((x, y, z + 0.06))  # over the route
             self._drop_trail(removed)
             for cid, pts in redraw:
                 if cid in sc.trail_nodes:
@@ -391,9 +397,3 @@ class RouteViewer:
         for client_id, cam in self._cameras.items():
             if cam.mode == "top-down":
                 self._place_camera(client_id, cam, 0.0)
-
-    def _status_text(self) -> str:
-        sc, sample = self._scene, self._scene.sample or {}
-        state = state_name(sample["state"]) if "state" in sample else "?"
-        title = sc.assets.title if sc.assets is not None else ""
-        return status_text(title, sc.live_id, sc.replay, sample, state)

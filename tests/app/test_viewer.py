@@ -39,6 +39,7 @@ from app.services.viewer_scene import (
     smooth_towards,
     surface_colour,
     terrain_mesh,
+    top_down_camera,
 )
 from app.settings import Settings
 from engine.live.channel import TELEMETRY_FIELDS
@@ -137,6 +138,10 @@ def test_follow_camera_is_behind_and_above_and_smooth() -> None:
     assert look == pytest.approx([1.0, 3.0, 0.4], abs=1e-12)
     step = smooth_towards(np.zeros(3), np.ones(3), dt_s=0.5, tau_s=0.5)
     assert step == pytest.approx(np.full(3, 1.0 - math.exp(-1.0)))
+    # Top-down over a 10 m × 4 m area with a 90° field of view: 1.1 × 5 m / tan 45° high.
+    eye, look = top_down_camera((0.0, 10.0, 0.0, 4.0), math.pi / 2)
+    assert look == pytest.approx([5.0, 2.0, 0.0])
+    assert eye == pytest.approx([5.0, 2.0 - 0.0055, 5.5])
 
 
 def test_replay_track_plays_at_its_speed() -> None:
