@@ -22,6 +22,7 @@ from scipy.spatial.transform import Rotation
 from sqlalchemy import select, update
 from sqlalchemy.orm import Session, sessionmaker
 from starlette.testclient import WebSocketDenialResponse
+from starlette.websockets import WebSocketDisconnect
 
 from app.db.models import Patient, Scenario, TrainingSession
 from app.services.recorder import SessionRecorder
@@ -325,7 +326,7 @@ def test_proxy_serves_viser_page_and_websocket(
     viewer_client: tuple[TestClient, set[threading.Thread]], login: Callable[..., str]
 ) -> None:
     client, _ = viewer_client
-    login(client, "otto")
+    csrf = login(client, "otto")
     bare = client.get("/viewer?x=1", follow_redirects=False)
     assert (bare.status_code, bare.headers["location"]) == (307, "/viewer/?x=1")
     page = client.get("/viewer/")
@@ -336,7 +337,13 @@ def test_proxy_serves_viser_page_and_websocket(
     with client.websocket_connect("/viewer", subprotocols=[SUBPROTOCOL]) as ws:
         assert ws.accepted_subprotocol == SUBPROTOCOL
         kinds = {m["type"] for m in _decode(ws.receive_bytes())}
-    assert {"SetGuiPanelLabelMessage", "BoxMessage", "GuiMarkdownMessage"} <= kinds
+        assert {"BoxMessage", "CylinderMessage", "GuiMarkdownMessage"} <= kinds  # the chair
+        assert client.post("/api/auth/logout", headers={"X-CSRF-Token": csrf}).status_code == 204
+        t0 = time.monotonic()
+        with pytest.raises(WebSocketDisconnect) as closed:
+            while True:
+                ws.receive_bytes()
+        assert closed.value.code == 4401 and time.monotonic() - t0 < 2.0 + 1.0
     evil = {"Origin": "http://evil.example"}
     with (
         pytest.raises(WebSocketDenialResponse) as denied,

@@ -12,14 +12,16 @@ swapped, the query dropped and one trailing slash cut, so the page ``/viewer/`` 
 client offers the subprotocol ``viser-v<version>``: the proxy connects upstream offering
 the same, accepts the browser with the one viser chose, and relays binary and text frames
 both ways until either side closes (its close code is passed on: viser refuses a client
-of another version with 1002). A WebSocket from another origin is refused (the cookie is
-SameSite=Strict already; this also covers a bearer token pasted into a hostile page).
+of another version with 1002); a sign-out closes it with 4401 within ``RECHECK_S``, as
+``/api/live``. A WebSocket from another origin is refused (the cookie is SameSite=Strict
+already; this also covers a bearer token pasted into a hostile page).
 """
 
 from __future__ import annotations
 
 import asyncio
 import contextlib
+from collections.abc import Callable
 from typing import Annotated, Any, cast
 from urllib.parse import urlsplit
 
@@ -34,7 +36,8 @@ from websockets.exceptions import ConnectionClosed, InvalidHandshake
 from websockets.typing import Subprotocol
 
 from app.api.deps import CurrentUser, ServicesDep
-from app.security.auth import resolve_principal
+from app.api.routes.live import RECHECK_S, still_signed_in
+from app.security.auth import Principal, resolve_principal
 from app.services.container import Services
 
 router = APIRouter()
@@ -58,9 +61,9 @@ class ReplayStarted(BaseModel):
     speed: float = Field(description="playback speed [×]")
 
 
-def _signed_in(conn: HTTPConnection, services: Services) -> bool:
+def _principal(conn: HTTPConnection, services: Services) -> Principal | None:
     with services.session_factory() as db:
-        return resolve_principal(cast(Request, conn), db) is not None
+        return resolve_principal(cast(Request, conn), db)
 
 
 def _upstream_port(services: Services) -> int | None:
@@ -78,7 +81,7 @@ async def viewer_root(request: Request) -> Response:
 @router.api_route(f"{PREFIX}/{{path:path}}", methods=["GET", "HEAD"], include_in_schema=False)
 async def viewer_http(request: Request, path: str) -> Response:
     services: Services = request.app.state.services
-    if not await run_in_threadpool(_signed_in, request, services):
+    if await run_in_threadpool(_principal, request, services) is None:
         if "text/html" in request.headers.get("accept", ""):
             return RedirectResponse("/", status_code=303)  # the sign-in page
         return JSONResponse({"detail": "not signed in"}, 401, {"WWW-Authenticate": "Bearer"})
@@ -122,7 +125,8 @@ async def viewer_ws(ws: WebSocket) -> None:
     services: Services = ws.app.state.services
     if _cross_origin(ws):
         return await _refuse(ws, 403, "cross-origin WebSocket refused")
-    if not await run_in_threadpool(_signed_in, ws, services):
+    principal = await run_in_threadpool(_principal, ws, services)
+    if principal is None:
         return await _refuse(ws, 401, "not signed in")
     port = _upstream_port(services)
     if port is None:
@@ -140,10 +144,10 @@ async def viewer_ws(ws: WebSocket) -> None:
         return await _refuse(ws, 502, f"the 3-D view did not answer: {exc}")
     async with upstream:
         await ws.accept(subprotocol=upstream.subprotocol)
-        await _relay(ws, upstream)
+        await _relay(ws, upstream, lambda: still_signed_in(services, principal))
 
 
-async def _relay(ws: WebSocket, upstream: ClientConnection) -> None:
+async def _relay(ws: WebSocket, upstream: ClientConnection, signed_in: Callable[[], bool]) -> None:
     async def to_upstream() -> None:
         while True:
             message = await ws.receive()
@@ -160,7 +164,11 @@ async def _relay(ws: WebSocket, upstream: ClientConnection) -> None:
                 else:
                     await ws.send_text(data)
 
-    tasks = [asyncio.create_task(to_upstream()), asyncio.create_task(to_browser())]
+    async def login_lasts() -> None:  # as /api/live: a sign-out closes it within RECHECK_S
+        while await run_in_threadpool(signed_in):
+            await asyncio.sleep(RECHECK_S)
+
+    tasks = [asyncio.create_task(f()) for f in (to_upstream, to_browser, login_lasts)]
     try:
         done, _ = await asyncio.wait(tasks, return_when=asyncio.FIRST_COMPLETED)
     finally:
@@ -169,10 +177,12 @@ async def _relay(ws: WebSocket, upstream: ClientConnection) -> None:
         for task in tasks:
             with contextlib.suppress(asyncio.CancelledError, Exception):
                 await task
-    if tasks[1] in done:  # viser closed: tell the browser why
-        code = upstream.close_code or 1000
+    code, reason = upstream.close_code or 1000, upstream.close_reason or ""
+    if tasks[2] in done:
+        code, reason = 4401, "signed out"
+    if tasks[0] not in done:  # viser closed, or the login ended: tell the browser why
         with contextlib.suppress(Exception):
-            await ws.close(code=code if code != 1006 else 1011, reason=upstream.close_reason or "")
+            await ws.close(code=code if code != 1006 else 1011, reason=reason)
 
 
 # -- replay ---------------------------------------------------------------------------------
