@@ -1,5 +1,5 @@
 """The 3-D view: :class:`RouteViewer` owns a viser server on loopback (its own thread and
-event loop) and one frame thread, the only writer of the scene. At ``rate_hz`` (30 Hz) the
+event loop) and one frame thread, the only writer of the scene. At ``rate_hz`` (40 Hz) the
 frame thread reads ``engine.latest()`` (a shared-memory read that never waits on the loop)
 and, only when the sample is new, pushes the chair's pose and trail in one
 ``server.atomic()`` batch, then moves the follow cameras. Twice a second it asks the
@@ -109,7 +109,7 @@ class RouteViewer:
         engine: SampleSource | None = None,
         *,
         port: int = 0,
-        rate_hz: float = 30.0,
+        rate_hz: float = 40.0,
         engine_rate_hz: float = 1000.0,
     ) -> None:
         if not (math.isfinite(rate_hz) and 1.0 <= rate_hz <= 120.0):
