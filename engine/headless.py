@@ -5,7 +5,10 @@ the same call order as the live loop (read → update → write), with a virtual
 person in the chair. Every tick is recorded into typed arrays (8 bytes a value; a Python
 list of floats would cost four times that). ``run_reference`` integrates the virtual chair
 alone, finely, with the very same hand-rim torque series replayed — the ground truth that
-the fidelity figures compare the rendered wheel speeds against (DESIGN §4).
+the fidelity figures compare the rendered wheel speeds against (DESIGN §4). Given a
+:class:`~engine.platform.PlatformController` (homed already), ``run_rendered`` also drives
+the platform as the live loop does and records its targets and measured attitude
+(:data:`PLATFORM_COLUMNS`).
 """
 
 from __future__ import annotations
@@ -21,10 +24,11 @@ from typing import Protocol
 import numpy as np
 from numpy.typing import NDArray
 
-from drivers.base import HandTorqueInput, RigDriver
+from drivers.base import HandTorqueInput, RigDriver, motor_command
 from engine.chair import ChairState, TerrainSampler, VirtualChair
 from engine.haptics import HapticRenderer
 from engine.params import ChairParams
+from engine.platform.controller import PlatformController
 
 Array = NDArray[np.float64]
 
@@ -46,6 +50,18 @@ COLUMNS: tuple[tuple[str, str], ...] = (
     ("est_force_left_n", "estimated left hand-rim force (observer)"),
     ("est_force_right_n", "estimated right hand-rim force (observer)"),
 )
+PLATFORM_COLUMNS: tuple[tuple[str, str], ...] = (
+    ("platform_pitch_rad", "deck pitch measured (forward kinematics of the extensions)"),
+    ("platform_roll_rad", "deck roll measured"),
+    ("platform_target_pitch_rad", "cueing's pitch target the tracker follows"),
+    ("platform_target_roll_rad", "cueing's roll target"),
+    ("platform_terrain_pitch_rad", "terrain pitch under the chair before cueing"),
+    ("platform_terrain_roll_rad", "terrain roll under the chair before cueing"),
+    ("platform_min_extension_m", "smallest actuator extension measured (engine frame)"),
+    ("platform_max_extension_m", "largest actuator extension measured"),
+    ("platform_limit_flags", "limit-switch bits the rig reports"),
+)
+"""Recorded as well when ``run_rendered`` drives a platform."""
 
 
 class Rider(Protocol):
@@ -87,8 +103,14 @@ def run_rendered(
     start: ChairState,
     duration_s: float,
     progress: Callable[[float], None] | None = None,
+    platform: PlatformController | None = None,
+    start_t_s: float = 0.0,
 ) -> Recording:
-    """Run the rendered loop for ``duration_s`` of simulated time at the renderer's rate."""
+    """Run the rendered loop for ``duration_s`` of simulated time at the renderer's rate.
+
+    ``platform``: drive the platform too (homed already, on this driver); ``start_t_s``:
+    the driver's clock at the first tick (after a headless homing, say).
+    """
     dt = renderer.dt_s
     n = round(duration_s / dt)
     # Typed arrays, one extend per tick (16 appends cost three times as much), in chunks
@@ -98,8 +120,14 @@ def run_rendered(
     flat = array("d")
     extend = flat.extend
     chair = renderer.chair
-    sensors = driver.read(0.0)
+    sensors = driver.read(start_t_s)
     renderer.reset(start, sensors)
+    width = len(COLUMNS)
+    if platform is not None:
+        sensors = platform.correct(sensors)
+        platform.reset(sensors.actuator_positions_m)
+        width += len(PLATFORM_COLUMNS)
+        cue = platform.cueing
     read = driver.read
     write = driver.write
     update = renderer.update
@@ -116,9 +144,31 @@ def run_rendered(
     try:
         wall0 = time.perf_counter()
         for k in range(n):
-            t = k * dt
+            t = start_t_s + k * dt
             sensors = read(t)
-            command = update(sensors)
+            if platform is not None:
+                sensors = platform.correct(sensors)
+                pos = sensors.actuator_positions_m
+                pitch, roll = platform.measure(pos)
+                command = update(sensors)
+                setpoints = platform.to_rig(platform.update(chair))
+                command = motor_command(command[0], command[1], setpoints)
+                targets = platform.targets
+                extend(
+                    (
+                        pitch,
+                        roll,
+                        cue.pitch_rad,
+                        cue.roll_rad,
+                        targets.pitch_rad if targets is not None else 0.0,
+                        targets.roll_rad if targets is not None else 0.0,
+                        min(pos),
+                        max(pos),
+                        float(sensors.limit_flags),
+                    )
+                )
+            else:
+                command = update(sensors)
             write(command)
             speed_l, speed_r = driver.wheel_speed_mps
             tau_l, tau_r = torque(
@@ -158,10 +208,9 @@ def run_rendered(
 
     driver.safe_stop()
     chunks.append(flat)
-    table = np.concatenate([np.frombuffer(c, dtype=np.float64) for c in chunks]).reshape(
-        n, len(COLUMNS)
-    )
-    columns = {name: np.ascontiguousarray(table[:, i]) for i, (name, _) in enumerate(COLUMNS)}
+    table = np.concatenate([np.frombuffer(c, dtype=np.float64) for c in chunks]).reshape(n, width)
+    names = COLUMNS if platform is None else PLATFORM_COLUMNS + COLUMNS
+    columns = {name: np.ascontiguousarray(table[:, i]) for i, (name, _) in enumerate(names)}
     columns["pitch_rad"] = np.arcsin(columns["pitch_rad"])
     columns["roll_rad"] = np.arcsin(columns["roll_rad"])
     rec = Recording(columns)

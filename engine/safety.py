@@ -144,12 +144,18 @@ class SafetyMonitor:
         self._change_l_t = 0.0
         self._change_r_t = 0.0
         self._tilt_ref = (0.0, 0.0, 0.0)  # (t_s, pitch_rad, roll_rad)
+        self._tilt_rebase = False
         self._motion_primed = False
         self._accel_ref = (0.0, 0.0, 0.0)  # (t_s, v_left_mps, v_right_mps)
 
     def reset_motion(self) -> None:
         """Forget the motion-only history; call when the motors start rendering again."""
         self._motion_primed = False
+
+    def rebase_tilt(self) -> None:
+        """The next tick's attitude starts a new tilt-rate window: its frame moved (the
+        platform's encoders were re-zeroed by homing), not the platform."""
+        self._tilt_rebase = True
 
     def check(
         self,
@@ -213,7 +219,10 @@ class SafetyMonitor:
                 self._seq_stale += 1
             t_ref, p_ref, r_ref = self._tilt_ref
             span = t_s - t_ref
-            if span >= self._tilt_window:
+            if self._tilt_rebase:
+                self._tilt_rebase = False
+                self._tilt_ref = (t_s, pitch_rad, roll_rad)
+            elif span >= self._tilt_window:
                 tilt_rate_p = (pitch_rad - p_ref) / span
                 tilt_rate_r = (roll_rad - r_ref) / span
                 self._tilt_ref = (t_s, pitch_rad, roll_rad)

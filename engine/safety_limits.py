@@ -43,6 +43,7 @@ class FaultCode(StrEnum):
     ESTOP_COMMAND = "estop_command"
     LINK_LOST = "link_lost"
     CALIBRATION_FAILED = "calibration_failed"
+    HOMING_FAILED = "homing_failed"
 
 
 class SafeAction(NamedTuple):
@@ -81,6 +82,8 @@ SAFE_ACTIONS: dict[FaultCode, SafeAction] = {
     FaultCode.DRIVER_FAULT: _ZERO_HOLD,
     FaultCode.DRIVER_HEARTBEAT_LOST: _ZERO_HOLD,
     FaultCode.LINK_LOST: _ZERO_HOLD,
+    # A platform actuator did not find its zero sensor: its position is not trusted.
+    FaultCode.HOMING_FAILED: _ZERO_HOLD,
     # E-stop: the hardware removes drive power anyway; nothing moves until cleared.
     FaultCode.ESTOP_INPUT: _ZERO_HOLD,
     FaultCode.ESTOP_COMMAND: _ZERO_HOLD,

@@ -189,6 +189,11 @@ class Supervisor:
         """A controlled braking ramp is in progress."""
         return self._brake.active
 
+    def rebase_tilt(self) -> None:
+        """The platform's encoders were re-zeroed (homing): the next attitude is a new
+        tilt-rate reference, not a jump of the deck."""
+        self.monitor.rebase_tilt()
+
     def acknowledge_resync(self) -> None:
         if self._needs_resync:
             self._needs_resync = False

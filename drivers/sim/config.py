@@ -12,9 +12,11 @@ from __future__ import annotations
 
 import dataclasses
 import math
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 
 import numpy as np
+
+from drivers.sim.actuators import SimActuatorConfig
 
 # Bounds of the seeded perturbation of the true plant around the nominal configuration.
 MASS_FACTOR_RANGE = (0.85, 1.15)
@@ -71,6 +73,8 @@ class SimRigConfig:
     """Draw the true plant around the nominal values (see :func:`perturbed_truth`)."""
     substep_s: float = 0.001
     """Largest integration step; 1 ms is exact for the drive and lag, see the tests."""
+    actuators: SimActuatorConfig = field(default_factory=SimActuatorConfig)
+    """The platform's actuators (``count=0``: a rig without a platform)."""
 
     def __post_init__(self) -> None:
         for name in _POSITIVE + _NON_NEGATIVE:
@@ -89,6 +93,8 @@ class SimRigConfig:
             raise ValueError(f"sim.perturb must be a bool, got {self.perturb!r}")
         if self.substep_s > 0.01:
             raise ValueError(f"sim.substep_s = {self.substep_s:g} s is too coarse (≤ 0.01 s)")
+        if not isinstance(self.actuators, SimActuatorConfig):
+            raise ValueError(f"sim.actuators must be a SimActuatorConfig, got {self.actuators!r}")
         if rim_mass_kg(self) <= 0.0:
             raise ValueError("sim: the rim-equivalent inertia must be positive")
 

@@ -12,6 +12,8 @@ can be (drive force and lag are integrated in closed form over each substep, pos
 trapezoid rule) and L-stable where friction is stiff (the Coulomb term is linearised
 implicitly), so the default 1 ms substep is one step per tick of a 1 kHz loop. The hot path
 uses Python floats only and pre-drawn noise, because the whole headless tick has ~10 µs.
+The platform's actuators (:mod:`drivers.sim.actuators`) move with the same clock; while the
+e-stop is pressed their drives are unpowered and they hold.
 """
 
 from __future__ import annotations
@@ -21,6 +23,7 @@ import math
 import numpy as np
 
 from drivers.base import RigCommand, RigSensors
+from drivers.sim.actuators import SimActuators
 from drivers.sim.config import RigTruth, SimRigConfig, perturbed_truth
 
 _COULOMB_SMOOTHING_MPS = 0.005
@@ -51,6 +54,8 @@ class SimRigDriver:
         self.rejected_commands = 0
         """Commands with a non-finite set-point (treated as zero on that side)."""
         self.closed = False
+        self.actuators = SimActuators(cfg.actuators, cfg.seed)
+        """The platform's actuators (their truth and fault injection: tests only)."""
 
         self._limit_nm = float(cfg.motor_torque_limit_nm)
         self._force_per_torque = cfg.motor_to_roller_ratio / cfg.roller_radius_m
@@ -172,6 +177,7 @@ class SimRigDriver:
             if t_s == math.inf:
                 raise ValueError("read time must be finite")
             self._advance(t_s - last)
+            self.actuators.advance(t_s - last, self.estop_pressed)
             self._t_s = t_s
         i = self._noise_i
         if i + 2 > _NOISE_BLOCK:
@@ -181,6 +187,8 @@ class SimRigDriver:
         self._noise_i = i + 2
         state = self._state
         self._seq += 1
+        act = self.actuators
+        positions, limit_flags, zero_flags = act.sense() if act.n else ((), 0, 0)
         # tuple.__new__ skips the NamedTuple's Python-level __new__: 0.13 µs instead of 0.7.
         return _new_record(
             RigSensors,
@@ -192,17 +200,24 @@ class SimRigDriver:
                 self._out_r,
                 self.estop_pressed,
                 self.fault,
-                (),
-                0,
-                0,
+                positions,
+                limit_flags,
+                zero_flags,
                 self._seq,
             ),
         )
 
     def write(self, command: RigCommand) -> None:
-        """Store the set-points, clamped to ±limit; a non-finite one counts as rejected → 0."""
+        """Store the set-points, clamped to ±limit; a non-finite one counts as rejected → 0.
+
+        Actuator set-points (encoder frame, clamped to the stroke) go to the actuators;
+        ``()`` holds them; a wrong count or a non-finite one holds them and is counted in
+        ``actuators.rejected``.
+        """
         left = command[0]
         right = command[1]
+        if self.actuators.n:
+            self.actuators.command(command[2])
         lim = self._limit_nm
         if not (-math.inf < left < math.inf and -math.inf < right < math.inf):
             self.rejected_commands += 1
@@ -214,8 +229,10 @@ class SimRigDriver:
         self._cmd_r = lim if right > lim else (-lim if right < -lim else float(right))
 
     def safe_stop(self) -> None:
-        """Zero the set-points and the drives' torque at once (the bridge is disabled)."""
+        """Zero the set-points and the drives' torque at once (the bridge is disabled);
+        the actuators hold where they are."""
         self._cmd_l = self._cmd_r = 0.0
+        self.actuators.hold()
         _, _, v_l, v_r, p_l, p_r = self._state
         self._state = (0.0, 0.0, v_l, v_r, p_l, p_r)
         self._out_l = self._out_r = 0.0
