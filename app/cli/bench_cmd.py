@@ -55,6 +55,14 @@ def add_parser(sub: Any) -> None:
 
     engine_cmd.add_bench_parser(bsub)
     faults_cmd.add_bench_parser(bsub)
+    pl = bsub.add_parser("platform", help="motion platform: tracking error and limits per scenario")
+    pl.add_argument("--duration", type=float, default=60.0, metavar="S", help="per scenario (60)")
+    pl.add_argument("--seed", type=int, default=0)
+    pl.add_argument("--rate", type=float, default=1000.0, metavar="HZ")
+    pl.add_argument("--tracker", choices=CONTROLLERS, default="lqr", help="tilt tracker (lqr)")
+    pl.add_argument("--scenario", action="append", help="only these (no over-limit row)")
+    pl.add_argument("--json", action="store_true")
+    pl.set_defaults(func=run_platform)
     t = bsub.add_parser("telemetry", help="recording: bytes per sample, insert rate, CSV export")
     t.add_argument("--minutes", type=float, default=10.0, help="session length recorded (10)")
     t.add_argument("--repeat", type=int, default=3, help="CSV export runs, median (3)")
@@ -72,6 +80,12 @@ def run_viewer(args: argparse.Namespace) -> int:
         from app.bench_viewer import run
     except ImportError as exc:  # httpx is a dev dependency
         raise UsageError(f"bench viewer needs {exc.name}: pip install 'wheelsim[dev]'") from None
+    return run(args)
+
+
+def run_platform(args: argparse.Namespace) -> int:
+    from app.bench_platform import run
+
     return run(args)
 
 
