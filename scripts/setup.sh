@@ -3,6 +3,9 @@
 # Python dependency pinned by constraints.txt. Works on a bare Debian machine with
 # Python 3.11: if the venv module is missing (Debian splits it out) and we are root, it
 # installs python3-venv with apt-get. Idempotent: a second run only checks.
+# `setup.sh --browser` (scripts/test) also makes sure Debian's Chromium is there for the
+# browser tests: apt-get installs it when missing and we are root (never a downloaded
+# browser); otherwise one line says what to install, and it fails.
 set -euo pipefail
 cd "$(dirname "$0")/.."
 
@@ -48,4 +51,23 @@ if [ ! -f "$stamp" ] || [ "$(cat "$stamp")" != "$want" ]; then
   .venv/bin/python -m pip install -q --disable-pip-version-check --upgrade pip
   .venv/bin/python -m pip install -q --disable-pip-version-check -c constraints.txt -e '.[dev]'
   echo "$want" > "$stamp"
+fi
+
+if [ "${1:-}" = "--browser" ]; then
+  chromium="${WHEELSIM_CHROMIUM:-/usr/bin/chromium}"
+  if [ ! -x "$chromium" ]; then
+    if [ -n "${WHEELSIM_CHROMIUM:-}" ]; then
+      echo "setup: WHEELSIM_CHROMIUM=$chromium is not an executable: point it at Chromium or unset it" >&2
+      exit 1
+    fi
+    if [ "$(id -u)" -ne 0 ]; then
+      echo "setup: the browser tests need Debian's Chromium at $chromium: sudo apt-get install chromium (or set WHEELSIM_CHROMIUM)" >&2
+      exit 1
+    fi
+    apt_install chromium fonts-liberation
+    if [ ! -x "$chromium" ]; then
+      echo "setup: apt-get installed chromium, but $chromium is still missing" >&2
+      exit 1
+    fi
+  fi
 fi

@@ -73,6 +73,20 @@ def add_parser(sub: Any) -> None:
     v.add_argument("--seconds", type=float, default=15.0, metavar="S", help="per phase (15)")
     v.add_argument("--json", action="store_true")
     v.set_defaults(func=run_viewer)
+    d = bsub.add_parser("dashboard", help="live page: plot frames per second in headless Chromium")
+    d.add_argument("--history-s", type=float, default=3600.0, metavar="S", help="history (3600)")
+    d.add_argument("--seconds", type=float, default=10.0, metavar="S", help="per row (10)")
+    d.add_argument("--window", type=int, default=3600, choices=(30, 120, 600, 3600))
+    d.add_argument("--json", action="store_true")
+    d.set_defaults(func=run_dashboard)
+
+
+def run_dashboard(args: argparse.Namespace) -> int:
+    try:
+        from app.bench_dashboard import run
+    except ImportError as exc:  # playwright is a dev dependency
+        raise UsageError(f"bench dashboard needs {exc.name}: pip install 'wheelsim[dev]'") from None
+    return run(args)
 
 
 def run_viewer(args: argparse.Namespace) -> int:
