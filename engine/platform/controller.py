@@ -44,6 +44,9 @@ class ChairMotion(Protocol):
     speed_mps: float
     accel_mps2: float
     yaw_rate_radps: float
+    sin_pitch: float
+    """sin of the terrain pitch at the chair's pose, as the chair sampled it this tick."""
+    sin_roll: float
 
 
 class HomingOutcome(StrEnum):
@@ -167,7 +170,10 @@ class PlatformController:
         if targets is None or tracker is None or kin is None:
             return ()
         speed = chair.speed_mps
-        targets.update(chair.x_m, chair.y_m, chair.heading_rad, speed)
+        if targets.samples_ahead:
+            targets.update(chair.x_m, chair.y_m, chair.heading_rad, speed)
+        else:
+            targets.from_chair(chair.sin_pitch, chair.sin_roll)
         cue = self.cueing
         cue.update(
             targets.pitch_rad, targets.roll_rad, chair.accel_mps2, speed, chair.yaw_rate_radps
@@ -175,11 +181,12 @@ class PlatformController:
         if cue.terrain_clipped and not self._warned:
             self._warned = True
             limit = math.degrees(cue.params.tilt_limit_rad)
-            pitch_deg = math.degrees(targets.pitch_rad)
-            roll_deg = math.degrees(targets.roll_rad)
+            pitch_deg = round(math.degrees(targets.pitch_rad), 1) + 0.0  # no "-0.0"
+            roll_deg = round(math.degrees(targets.roll_rad), 1) + 0.0
             self.warning = (
                 f"scenario steeper than the platform: terrain pitch {pitch_deg:.1f}°, roll "
-                f"{roll_deg:.1f}° at ({chair.x_m:.1f}, {chair.y_m:.1f}) m clipped to ±{limit:g}°"
+                f"{roll_deg:.1f}° at ({chair.x_m:.1f}, {chair.y_m:.1f}) m is beyond ±{limit:g}°; "
+                f"the platform's targets are clipped to ±{limit:g}°"
             )
         pitch, roll = self.pitch_rad, self.roll_rad
         if not (math.isfinite(pitch) and math.isfinite(roll)):

@@ -1,11 +1,12 @@
 """The terrain's tilt under the chair: the platform's pitch and roll before any cueing.
 
-Each tick the terrain's gradient is sampled at the chair's pose (the rear-axle midpoint)
-and turned into the chair's exact attitude on that plane (:func:`engine.chair.attitude`:
-pitch along the heading, roll across it, the same numbers the virtual chair's gravity
-forces use). An optional preview samples the terrain a little ahead along the heading
-instead, so a transition that the rate limit stretches out starts a little before the
-chair reaches it (``preview_s`` × speed, capped at ``preview_max_m``); it is off by default.
+Each tick the terrain's gradient at the chair's pose (the rear-axle midpoint) gives the
+chair's exact attitude on that plane (:func:`engine.chair.attitude`: pitch along the
+heading, roll across it). The virtual chair has just sampled exactly that for its gravity
+forces, so by default the targets take its sines (:meth:`TerrainTargets.from_chair`: no
+second terrain sample). An optional preview samples the terrain a little ahead along the
+heading instead, so a transition that the rate limit stretches out starts a little before
+the chair reaches it (``preview_s`` × speed, capped at ``preview_max_m``); off by default.
 
 Smoothness: the terrain raster is Gaussian-smoothed before its gradients are taken
 (:mod:`engine.terrain`), so the target is continuous through segment boundaries — but it is
@@ -52,7 +53,18 @@ class TerrainTargets:
         self.pitch_rad = 0.0
         self.roll_rad = 0.0
 
+    @property
+    def samples_ahead(self) -> bool:
+        """True when the targets need their own terrain sample (a preview is set)."""
+        return self._preview_s > 0.0
+
+    def from_chair(self, sin_pitch: float, sin_roll: float) -> None:
+        """Targets from the attitude the chair sampled at its pose (no preview)."""
+        self.pitch_rad = math.asin(sin_pitch)
+        self.roll_rad = math.asin(sin_roll)
+
     def update(self, x_m: float, y_m: float, heading_rad: float, speed_mps: float = 0.0) -> None:
+        """Sample the terrain at the pose (plus the preview) [m, rad, m/s]."""
         c = math.cos(heading_rad)
         s = math.sin(heading_rad)
         if self._preview_s > 0.0:

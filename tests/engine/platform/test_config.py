@@ -98,6 +98,7 @@ def test_measure_and_update_edge_cases() -> None:
 
     class Still:
         x_m = y_m = heading_rad = speed_mps = accel_mps2 = yaw_rate_radps = 0.0
+        sin_pitch = sin_roll = 0.0
 
     assert p.update(Still()) == ()  # no session yet: hold
     serial = rig_platform("serial", 2)

@@ -46,6 +46,8 @@ class Chair:
     speed_mps: float = 0.0
     accel_mps2: float = 0.0
     yaw_rate_radps: float = 0.0
+    sin_pitch: float = 0.0
+    sin_roll: float = 0.0
 
 
 segment = st.tuples(
@@ -80,6 +82,10 @@ def test_random_targets_never_break_a_limit(
     prev_sp: tuple[float, ...] | None = None
     for along, across, accel, speed, yaw_rate, hold_s in segments:
         terrain.gx, terrain.gy = math.tan(along), math.tan(across)
+        # As the chair would sample it, facing east (engine.chair.attitude).
+        f = math.sqrt(1.0 + terrain.gx**2)
+        chair.sin_pitch = terrain.gx / f
+        chair.sin_roll = terrain.gy / (math.sqrt(1.0 + terrain.gx**2 + terrain.gy**2) * f)
         chair.accel_mps2, chair.speed_mps, chair.yaw_rate_radps = accel, speed, yaw_rate
         for _ in range(max(1, round(hold_s / DT))):
             t += DT

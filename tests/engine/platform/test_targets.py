@@ -39,6 +39,16 @@ def test_targets_are_the_chairs_exact_attitude() -> None:
         assert t.roll_rad == pytest.approx(math.asin(att.sin_roll), abs=1e-15)
 
 
+def test_from_chair_is_the_same_attitude_without_a_second_sample() -> None:
+    t = TerrainTargets(Plane(0.08, -0.03))
+    assert not t.samples_ahead
+    att = attitude(0.08, -0.03, math.cos(0.7), math.sin(0.7))
+    t.from_chair(att.sin_pitch, att.sin_roll)
+    pitch, roll = t.pitch_rad, t.roll_rad
+    t.update(0.0, 0.0, 0.7)
+    assert (pitch, roll) == pytest.approx((t.pitch_rad, t.roll_rad), abs=1e-15)
+
+
 def test_preview_samples_ahead_along_the_heading() -> None:
     plane = Plane(0.0, 0.0)  # dz/dx = 0.01 x: the slope grows by 0.01 per metre east
     t = TerrainTargets(plane, TargetParams(preview_s=0.5, preview_max_m=1.0))
