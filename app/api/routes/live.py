@@ -51,6 +51,7 @@ async def live(ws: WebSocket) -> None:
     period = 1.0 / services.settings.live_rate_hz
     last_seq = -1
     next_check = time.monotonic() + RECHECK_S
+    next_send = time.monotonic()
     reader = asyncio.create_task(_drain_client(ws))
     try:
         while not reader.done():
@@ -69,7 +70,13 @@ async def live(ws: WebSocket) -> None:
                 await ws.send_json(msg)
             while queue is not None and not queue.empty():
                 await ws.send_json(queue.get_nowait())
-            await asyncio.sleep(period)
+            # Absolute deadlines (a relative sleep after each send ran at ~43 Hz, not 50);
+            # far behind, skip ahead rather than burst.
+            next_send += period
+            delay = next_send - time.monotonic()
+            if delay < -period:
+                next_send = time.monotonic()
+            await asyncio.sleep(max(0.0, delay))
     except (WebSocketDisconnect, RuntimeError):
         pass
     finally:
