@@ -338,6 +338,9 @@ def wait_state(handle: EngineHandle, state: str, timeout_s: float) -> None:
             continue
         if st.state == want:
             return
+        calibration_failed = FAULT_CODES["calibration_failed"]
+        if state == "ready" and st.state == STATE_CODES["fault"] and st.fault == calibration_failed:
+            raise EngineError("the calibration failed: calibration_failed latched")
         if st.state in (STATE_CODES["fault"], STATE_CODES["estop"]) and state != "fault":
             break
         if state == "ready" and st.state == STATE_CODES["idle"]:  # armed, then idle again
@@ -356,6 +359,16 @@ SIM_FAULTS = ("estop_command", "overrun_storm", "app_heartbeat_lost")
 """Engine- and app-side faults: run on the sim rig with the virtual rider (no board needed)."""
 
 
+def _clear_calibration_fault(handle: EngineHandle, timeout_s: float = 5.0) -> None:
+    """A failed sweep latches ``calibration_failed``: clear it (as a clinician would) so the
+    set-up can re-arm."""
+    deadline = time.monotonic() + timeout_s
+    while handle.status().state == STATE_CODES["fault"] and time.monotonic() < deadline:
+        handle.beat()
+        handle.command("clear_fault", authorised=True)
+        time.sleep(0.05)
+
+
 def arm_until_ready(handle: EngineHandle, attempts: int = 3) -> int:
     """Arm and wait for ready, re-arming after a failed calibration (a stall on a shared
     machine can spoil the sweep); returns the attempts used."""
@@ -369,6 +382,7 @@ def arm_until_ready(handle: EngineHandle, attempts: int = 3) -> int:
         except EngineError as exc:
             if "calibration failed" not in str(exc) or attempt == attempts:
                 raise
+            _clear_calibration_fault(handle)
     return attempts
 
 
