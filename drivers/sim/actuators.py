@@ -125,6 +125,8 @@ class SimActuators:
         self._span = -1.0
         self._frac = [0.0] * n
         self._sensed = (self.readings_m(), *self._flags())
+        self._settled = False
+        """Every drive at rest on its (unchanged) target: nothing to integrate."""
 
     def error_m(self, i: int) -> float:
         """Encoder reading minus the truth of actuator i, before quantisation [m]."""
@@ -183,16 +185,18 @@ class SimActuators:
             out.append(0.0 if x < 0.0 else (stroke if x > stroke else x))
         self.setpoints_m = tuple(out)
         self.holding = False
+        self._settled = False
 
     def hold(self) -> None:
         """Stop where they are (a drive keeps its hold set-point until told otherwise)."""
         if not self.holding:
             self.setpoints_m = self.readings_m()
             self.holding = True
+            self._settled = False
 
     def advance(self, span_s: float, stopped: bool) -> None:
         """Move over ``span_s`` [s]; ``stopped``: drives unpowered (e-stop), nothing moves."""
-        if stopped or not self.n:
+        if stopped or not self.n or self._settled:
             return
         if abs(span_s - self._span) > 1e-12:
             self._span = span_s
@@ -208,6 +212,7 @@ class SimActuators:
         floor = math.floor
         readings = []
         limit = zero = 0
+        moving = False
         for i in range(self.n):
             x = true[i]
             if not forced >> (2 * i) & 3:
@@ -223,7 +228,10 @@ class SimActuators:
                 elif dx < 0.0 and new < lo:
                     new = x if x < lo else lo
                 new = 0.0 if new < 0.0 else (stroke if new > stroke else new)
-                slip[i] += self._slip_rate[i] * (new - x if new > x else x - new)
+                step = new - x if new > x else x - new
+                if step > 1e-13:
+                    moving = True
+                slip[i] += self._slip_rate[i] * step
                 true[i] = x = new
             readings.append(floor((x + offset[i] + slip[i]) * inv_q + 0.5) * q)
             if x <= lo:
@@ -233,3 +241,5 @@ class SimActuators:
             if x <= mark:
                 zero |= 1 << i
         self._sensed = (tuple(readings), limit, zero)
+        # At rest on a target that cannot change until the next command: skip the work.
+        self._settled = not moving and self.holding
