@@ -176,14 +176,17 @@ class PlatformConfig:
 
 def default_platform(actuator_count: int) -> PlatformConfig | None:
     """The WheelSim platform with ``actuator_count`` actuators (0: none, 2: rear pair,
-    3: front centre + rear pair)."""
+    3: front centre + rear pair; 1 cannot pitch and roll: a deck the engine does not know,
+    homed and held)."""
     if actuator_count == 0:
         return None
     if actuator_count == 2:
         return PlatformConfig()
     if actuator_count == 3:
         return PlatformConfig(geometry=PlatformGeometry.front_and_rear_pair())
-    raise ParamError(f"platform: no default geometry for {actuator_count} actuators")
+    if actuator_count == 1:
+        return PlatformConfig(geometry=None, n_actuators=1)
+    raise ParamError(f"platform: {actuator_count} actuators are not supported")
 
 
 SERIAL_BOARD_ZERO_MARK_M = 0.005

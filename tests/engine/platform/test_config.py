@@ -68,6 +68,10 @@ def test_rig_profiles() -> None:
     assert sim is not None and sim.geometry is not None and sim.actuator_count == 2
     three = default_platform(3)
     assert three is not None and three.actuator_count == 3
+    one = default_platform(1)  # one actuator cannot pitch and roll: homed, then held
+    assert one is not None and one.geometry is None and one.level_extensions_m == (0.076,)
+    with pytest.raises(ParamError, match="not supported"):
+        default_platform(4)
     serial = rig_platform("serial", 2)
     assert serial is not None and serial.geometry is None
     assert serial.resolved_zero_marks_m == (0.005, 0.005)
