@@ -1,7 +1,7 @@
 """The motion platform (DESIGN §5; docs/platform.md): what tilts the patient's deck.
 
 - :mod:`~engine.platform.kinematics`: the deck on its pivot, exact inverse kinematics,
-  Newton forward kinematics;
+  Newton forward kinematics; :mod:`~engine.platform.forward_solver`: the tick's warm one;
 - :mod:`~engine.platform.targets`: the terrain's pitch and roll under the chair;
 - :mod:`~engine.platform.cueing`: tilt coordination, rate and acceleration limits, clipping;
 - :mod:`~engine.platform.tracker`: the paper's LQR (and a PID) on the actuator model;
@@ -18,9 +18,9 @@ from engine.platform.config import (
 )
 from engine.platform.controller import HomingOutcome, PlatformController, home_platform
 from engine.platform.cueing import CueingParams, MotionCueing
+from engine.platform.forward_solver import ForwardSolver
 from engine.platform.homing import HomingParams, HomingRoutine, HomingStatus
 from engine.platform.kinematics import (
-    ForwardSolver,
     KinematicsError,
     PlatformGeometry,
     PlatformKinematics,

@@ -27,8 +27,9 @@ from drivers.base import RigCommand, RigDriver, RigSensors, motor_command
 from engine.chair import TerrainSampler
 from engine.platform.config import PlatformConfig
 from engine.platform.cueing import MotionCueing
+from engine.platform.forward_solver import ForwardSolver
 from engine.platform.homing import HomingRoutine, HomingStatus
-from engine.platform.kinematics import ForwardSolver, KinematicsError, PlatformKinematics
+from engine.platform.kinematics import KinematicsError, PlatformKinematics
 from engine.platform.targets import TerrainTargets
 from engine.platform.tracker import TiltTracker, make_tracker
 

@@ -19,8 +19,8 @@ import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
+from engine.platform.forward_solver import ForwardSolver
 from engine.platform.kinematics import (
-    ForwardSolver,
     KinematicsError,
     PlatformGeometry,
     PlatformKinematics,
