@@ -19,6 +19,8 @@ loses old telemetry, it cannot stall the loop.
 from __future__ import annotations
 
 import contextlib
+import os
+import secrets
 import struct
 import time
 from dataclasses import dataclass
@@ -27,6 +29,7 @@ from multiprocessing import shared_memory
 import numpy as np
 import numpy.typing as npt
 
+BLOCK_PREFIX = "wheelsim_"
 MAGIC = 0x57534D31  # "WSM1"
 LAYOUT_VERSION = 2
 
@@ -155,6 +158,10 @@ class Channel:
     def create(cls, slots: int = 65536, name: str | None = None) -> Channel:
         if slots < 16:
             raise ValueError(f"telemetry slots must be ≥ 16, got {slots}")
+        if name is None:
+            # Named after the creating process: a leak check (tests/live) can tell our
+            # blocks from other programs' on a shared machine.
+            name = f"{BLOCK_PREFIX}{os.getpid()}_{secrets.token_hex(4)}"
         shm = shared_memory.SharedMemory(name=name, create=True, size=cls.size_for(slots))
         buf = _view(shm)
         buf[: cls.size_for(slots)] = bytes(cls.size_for(slots))

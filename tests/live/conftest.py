@@ -10,10 +10,15 @@ from collections.abc import Iterator
 
 import pytest
 
+from engine.live.channel import BLOCK_PREFIX
+
 
 def _shm() -> set[str]:
+    """This test process's shared blocks (named after its pid by Channel.create): other
+    programs on a shared machine create and drop blocks of their own meanwhile."""
+    mine = f"{BLOCK_PREFIX}{os.getpid()}_"
     try:
-        return set(os.listdir("/dev/shm"))
+        return {n for n in os.listdir("/dev/shm") if n.startswith(mine)}
     except OSError:
         return set()
 
