@@ -1,6 +1,7 @@
 """The browser tests' world: the real server, real headless Chromium, screenshots.
 
-One server for all of tests/browser (session-scoped): ``wheelsim serve --rig sim`` with the
+One server for all of tests/browser (package-scoped: stopped after the last browser test,
+so its engine does not run beside the rest of the suite): ``wheelsim serve --rig sim`` with the
 3-D view on, a free loopback port, a fresh SQLite database (migrated, one clinician) in a
 temporary directory; stopped at the end, and the session fails if a process of its group
 (the engine) outlives it. One Chromium: Debian's ``/usr/bin/chromium`` (or
@@ -44,7 +45,7 @@ START_TIMEOUT_S = 60.0
 _ARTIFACT_DIRS: set[Path] = set()
 
 
-@pytest.fixture(scope="session")
+@pytest.fixture(scope="package")
 def live_server(tmp_path_factory: pytest.TempPathFactory) -> Iterator[LiveServer]:
     from app.bench_api_server import ApiBenchError
     from app.bench_viewer import ViewerServerUnderTest  # the server with the 3-D view on
@@ -76,7 +77,7 @@ def live_server(tmp_path_factory: pytest.TempPathFactory) -> Iterator[LiveServer
         assert not left, f"the server (exit {code}) left processes behind: {sorted(left)}"
 
 
-@pytest.fixture(scope="session")
+@pytest.fixture(scope="package")
 def browser() -> Iterator[Browser]:
     missing = ""
     try:
@@ -97,7 +98,7 @@ def browser() -> Iterator[Browser]:
     assert not left, f"Chromium or Playwright's driver left processes behind: {sorted(left)}"
 
 
-@pytest.fixture(scope="session")
+@pytest.fixture(scope="package")
 def artifacts() -> Path:
     root = Path(os.environ.get("WHEELSIM_ARTIFACTS") or Path(__file__).parent / "artifacts")
     root.mkdir(parents=True, exist_ok=True)

@@ -270,14 +270,21 @@ def test_round_trip_latency_over_the_pty(emu: BoardEmulator) -> None:
     d = SerialRigDriver(emu.path)
     try:
         lat = []
+        lost = 0
         for _ in range(300):
             t0 = time.perf_counter()
             d.write(RigCommand(1.0, 1.0))
             seq = d.command_seq
-            while d.read(0.0) and d.echo_seq != seq:
+            # Bounded: an echo that never comes (a VM stall tripped the board's watchdog)
+            # counts as lost instead of hanging the suite (it once hung CI for minutes).
+            while d.read(0.0) and d.echo_seq != seq and time.perf_counter() - t0 < 1.0:
                 time.sleep(0)
+            if d.echo_seq != seq:
+                lost += 1
+                continue
             lat.append(time.perf_counter() - t0)
             time.sleep(0.0005)
+        assert lost <= 3, f"{lost} of 300 commands never echoed within 1 s"
         lat.sort()
         median_ms, p99_ms = 1e3 * lat[len(lat) // 2], 1e3 * lat[int(0.99 * len(lat))]
         print(f"round trip over pty: median {median_ms:.3f} ms, p99 {p99_ms:.3f} ms")
