@@ -53,14 +53,17 @@ class ServerUnderTest:
     """``wheelsim serve`` in a process group of its own: a Ctrl-C on the bench must not
     reach it (and its engine) before the bench has stopped the session."""
 
-    def __init__(self, data_dir: Path, db_url: str) -> None:
+    def __init__(self, data_dir: Path, db_url: str, viewer: bool = False) -> None:
+        """``viewer``: serve the 3-D view too (the viewer and dashboard benches, the browser
+        tests); the API bench measures the API alone."""
         self.port = _free_port()
         self.base_url = f"http://127.0.0.1:{self.port}"
         self.log_path = data_dir / "server.log"
         root = str(Path(__file__).resolve().parents[1])
         env = {k: v for k, v in os.environ.items() if not k.upper().startswith("WHEELSIM_")}
         env["PYTHONPATH"] = os.pathsep.join(p for p in (root, env.get("PYTHONPATH")) if p)
-        cmd = [sys.executable, "-m", "app.cli.main", "serve", "--rig", "sim", "--no-viewer"]
+        cmd = [sys.executable, "-m", "app.cli.main", "serve", "--rig", "sim"]
+        cmd += [] if viewer else ["--no-viewer"]
         cmd += ["--port", str(self.port), "--data-dir", str(data_dir), "--db", db_url]
         with open(self.log_path, "wb") as log:
             self.proc = subprocess.Popen(

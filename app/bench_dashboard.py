@@ -273,7 +273,7 @@ def _row(raw: dict[str, Any], viewer: bool, held: int, received: dict[str, int])
 
 
 def run_dashboard_bench(cfg: DashboardBenchConfig, progress: Any = None) -> dict[str, Any]:
-    from app.bench_viewer import ViewerServerUnderTest
+    from app.bench_api_server import ServerUnderTest
 
     chromium_executable()  # fail before starting anything
     password = secrets.token_urlsafe(16)
@@ -283,7 +283,7 @@ def run_dashboard_bench(cfg: DashboardBenchConfig, progress: Any = None) -> dict
         data_dir = Path(tmp)
         db_url = f"sqlite:///{data_dir / 'b.db'}"
         prepare_db(db_url, BENCH_USER, password)
-        server = ViewerServerUnderTest(data_dir, db_url)
+        server = ServerUnderTest(data_dir, db_url, viewer=True)
         try:
             with httpx.Client(base_url=server.base_url, timeout=30.0) as http:
                 server.wait_healthy(http, PAGE_TIMEOUT_S)

@@ -20,11 +20,7 @@ import argparse
 import asyncio
 import datetime as dt
 import math
-import os
 import secrets
-import socket
-import subprocess
-import sys
 import tempfile
 import time
 from collections.abc import Callable
@@ -57,27 +53,6 @@ SETTLE_S = 1.0
 WARMUP_S = 2.0
 """Clients connect and take in the backlog (the terrain mesh) before the clock starts."""
 Progress = Callable[[float], None]
-
-
-class ViewerServerUnderTest(ServerUnderTest):
-    """:class:`ServerUnderTest` with the 3-D view on (the API bench serves without it):
-    the same process and attributes, which the inherited wait/stop/CPU methods use."""
-
-    def __init__(self, data_dir: Path, db_url: str) -> None:  # no super(): it would start one
-        with socket.socket(socket.AF_INET, socket.SOCK_STREAM) as s:
-            s.bind(("127.0.0.1", 0))
-            self.port = int(s.getsockname()[1])
-        self.base_url = f"http://127.0.0.1:{self.port}"
-        self.log_path = data_dir / "server.log"
-        root = str(Path(__file__).resolve().parents[1])
-        env = {k: v for k, v in os.environ.items() if not k.upper().startswith("WHEELSIM_")}
-        env["PYTHONPATH"] = os.pathsep.join(p for p in (root, env.get("PYTHONPATH")) if p)
-        cmd = [sys.executable, "-m", "app.cli.main", "serve", "--rig", "sim"]
-        cmd += ["--port", str(self.port), "--data-dir", str(data_dir), "--db", db_url]
-        with open(self.log_path, "wb") as log:
-            self.proc = subprocess.Popen(
-                cmd, stdout=log, stderr=subprocess.STDOUT, env=env, start_new_session=True
-            )
 
 
 @dataclass
@@ -254,7 +229,7 @@ def run_viewer_bench(cfg: ViewerBenchConfig, progress: Progress | None = None) -
         data_dir = Path(tmp)
         db_url = f"sqlite:///{data_dir / 'b.db'}"
         prepare_db(db_url, BENCH_USER, password)
-        server = ViewerServerUnderTest(data_dir, db_url)
+        server = ServerUnderTest(data_dir, db_url, viewer=True)
         try:
             with httpx.Client(base_url=server.base_url, timeout=30.0) as http:
                 server.wait_healthy(http, START_TIMEOUT_S)

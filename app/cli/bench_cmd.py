@@ -227,10 +227,8 @@ def run_api(args: argparse.Namespace) -> int:
         raise UsageError(f"--clients = {args.clients} is out of range: allowed 1 to 500")
     if not (math.isfinite(args.seconds) and 1.0 <= args.seconds <= 600.0):
         raise UsageError(f"--seconds = {args.seconds:g} is out of range: allowed 1 to 600")
-    try:
-        from app.bench_api import ApiBenchConfig, ApiBenchError, report_rows, run_api_bench
-    except ImportError as exc:  # httpx is a dev dependency
-        raise UsageError(f"bench api needs {exc.name}: pip install 'wheelsim[dev]'") from None
+    from app.bench_api import ApiBenchConfig, ApiBenchError, report_rows, run_api_bench
+
     cfg = ApiBenchConfig(clients=args.clients, seconds=args.seconds)
     try:
         with progress_bar("bench api: idle, then load", enabled=not args.json) as progress:

@@ -15,6 +15,7 @@ import datetime as dt
 import re
 from typing import Annotated, Any
 
+from fastapi import Path
 from pydantic import AwareDatetime, BaseModel, BeforeValidator, Field, StrictInt
 
 MAX_ID = 2**53 - 1
@@ -42,6 +43,9 @@ ResourceId = Annotated[StrictInt, Field(ge=1, le=MAX_ID), BeforeValidator(_integ
 """A row's id in a body, as :data:`JsonInt`. (Bounds written before the validator: after
 it, or on ``JsonInt | None``, pydantic prints them into the OpenAPI as unknown ``ge``/``le``
 keywords instead of ``minimum``/``maximum``.)"""
+
+PathId = Annotated[int, Path(ge=1, le=MAX_ID)]
+"""A row's id in a URL path: 1 … MAX_ID, else a 422 naming the path parameter."""
 
 IsoDate = Annotated[dt.date, BeforeValidator(_iso_text)]
 """A calendar date as ``YYYY-MM-DD``."""

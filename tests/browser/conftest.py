@@ -47,13 +47,12 @@ _ARTIFACT_DIRS: set[Path] = set()
 
 @pytest.fixture(scope="package")
 def live_server(tmp_path_factory: pytest.TempPathFactory) -> Iterator[LiveServer]:
-    from app.bench_api_server import ApiBenchError
-    from app.bench_viewer import ViewerServerUnderTest  # the server with the 3-D view on
+    from app.bench_api_server import ApiBenchError, ServerUnderTest
 
     tmp = tmp_path_factory.mktemp("browser-server")
     db_url = f"sqlite:///{tmp / 'b.db'}"
     prepare_db(db_url)
-    server = ViewerServerUnderTest(tmp, db_url)
+    server = ServerUnderTest(tmp, db_url, viewer=True)  # with the 3-D view
     group = server.proc.pid  # started in a session (and process group) of its own
     http = httpx.Client(base_url=server.base_url, timeout=15.0)
     try:

@@ -9,14 +9,14 @@ rate limited per user name and per client address (429 with ``Retry-After``). Ev
 
 from __future__ import annotations
 
-from typing import Annotated, Any
+from typing import Any
 
-from fastapi import APIRouter, Depends, HTTPException, Path, Request, Response, status
+from fastapi import APIRouter, Depends, HTTPException, Request, Response, status
 from sqlalchemy import select
 
 from app.api.deps import DbDep, PrincipalDep, ServicesDep
 from app.db.models import ApiToken, LoginSession, User
-from app.schemas.common import MAX_ID, errors
+from app.schemas.common import PathId, errors
 from app.schemas.user import (
     ApiTokenCreate,
     ApiTokenCreated,
@@ -197,7 +197,7 @@ def list_tokens(principal: PrincipalDep, db: DbDep) -> list[ApiTokenPublic]:
     responses={401: _detail(NOT_SIGNED_IN), 404: _detail("no API token 7")},
 )
 def revoke_token(
-    token_id: Annotated[int, Path(ge=1, le=MAX_ID)],
+    token_id: PathId,
     principal: PrincipalDep,
     request: Request,
     db: DbDep,

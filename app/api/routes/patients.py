@@ -4,13 +4,13 @@ from __future__ import annotations
 
 from typing import Annotated
 
-from fastapi import APIRouter, HTTPException, Path, Query, Request, Response, status
+from fastapi import APIRouter, HTTPException, Query, Request, Response, status
 from sqlalchemy import func, or_, select
 from sqlalchemy.exc import IntegrityError
 
 from app.api.deps import CurrentUser, DbDep, StaffWriter
 from app.db.models import Patient, TrainingSession, Wheelchair
-from app.schemas.common import MAX_ID, errors
+from app.schemas.common import MAX_ID, PathId, errors
 from app.schemas.patient import (
     PatientCreate,
     PatientPublic,
@@ -22,8 +22,6 @@ from app.schemas.patient import (
 from app.services.audit import audit
 
 router = APIRouter(prefix="/api/patients", tags=["patients"], responses=errors(401))
-
-RowId = Annotated[int, Path(ge=1, le=MAX_ID)]
 
 
 def _patient(db: DbDep, patient_id: int) -> Patient:
@@ -81,13 +79,13 @@ def create_patient(body: PatientCreate, db: DbDep, user: StaffWriter, request: R
 
 
 @router.get("/{patient_id}", response_model=PatientPublic, responses=errors(404))
-def read_patient(patient_id: RowId, db: DbDep, _user: CurrentUser) -> Patient:
+def read_patient(patient_id: PathId, db: DbDep, _user: CurrentUser) -> Patient:
     return _patient(db, patient_id)
 
 
 @router.patch("/{patient_id}", response_model=PatientPublic, responses=errors(400, 403, 404, 409))
 def update_patient(
-    patient_id: RowId, body: PatientUpdate, db: DbDep, user: StaffWriter, request: Request
+    patient_id: PathId, body: PatientUpdate, db: DbDep, user: StaffWriter, request: Request
 ) -> Patient:
     row = _patient(db, patient_id)
     changes = body.model_dump(exclude_unset=True)  # null only where the schema allows it
@@ -101,7 +99,7 @@ def update_patient(
 @router.delete(
     "/{patient_id}", status_code=status.HTTP_204_NO_CONTENT, responses=errors(403, 404, 409)
 )
-def delete_patient(patient_id: RowId, db: DbDep, user: StaffWriter, request: Request) -> Response:
+def delete_patient(patient_id: PathId, db: DbDep, user: StaffWriter, request: Request) -> Response:
     row = _patient(db, patient_id)
     sessions = db.scalar(
         select(func.count())
@@ -132,7 +130,7 @@ def _chair(db: DbDep, patient_id: int, chair_id: int) -> Wheelchair:
 @router.get(
     "/{patient_id}/wheelchairs", response_model=list[WheelchairPublic], responses=errors(404)
 )
-def list_wheelchairs(patient_id: RowId, db: DbDep, _user: CurrentUser) -> list[Wheelchair]:
+def list_wheelchairs(patient_id: PathId, db: DbDep, _user: CurrentUser) -> list[Wheelchair]:
     return list(_patient(db, patient_id).wheelchairs)
 
 
@@ -143,7 +141,7 @@ def list_wheelchairs(patient_id: RowId, db: DbDep, _user: CurrentUser) -> list[W
     responses=errors(400, 403, 404),
 )
 def create_wheelchair(
-    patient_id: RowId, body: WheelchairCreate, db: DbDep, user: StaffWriter, request: Request
+    patient_id: PathId, body: WheelchairCreate, db: DbDep, user: StaffWriter, request: Request
 ) -> Wheelchair:
     _patient(db, patient_id)
     row = Wheelchair(patient_id=patient_id, **body.model_dump())
@@ -160,8 +158,8 @@ def create_wheelchair(
     responses=errors(400, 403, 404),
 )
 def update_wheelchair(
-    patient_id: RowId,
-    chair_id: RowId,
+    patient_id: PathId,
+    chair_id: PathId,
     body: WheelchairUpdate,
     db: DbDep,
     user: StaffWriter,
@@ -182,7 +180,7 @@ def update_wheelchair(
     responses=errors(403, 404),
 )
 def delete_wheelchair(
-    patient_id: RowId, chair_id: RowId, db: DbDep, user: StaffWriter, request: Request
+    patient_id: PathId, chair_id: PathId, db: DbDep, user: StaffWriter, request: Request
 ) -> Response:
     row = _chair(db, patient_id, chair_id)
     audit(db, user, "wheelchair.delete", "wheelchair", row.id, {"patient": patient_id}, request)

@@ -2,21 +2,19 @@
 
 from __future__ import annotations
 
-from typing import Annotated, Any
+from typing import Any
 
-from fastapi import APIRouter, HTTPException, Path, Request, Response, status
+from fastapi import APIRouter, HTTPException, Request, Response, status
 from sqlalchemy import func, select
 
 from app.api.deps import CurrentUser, DbDep, StaffWriter
 from app.db.models import Scenario, TrainingSession
-from app.schemas.common import MAX_ID, errors
+from app.schemas.common import PathId, errors
 from app.schemas.scenario import ScenarioCreate, ScenarioDetail, ScenarioPublic, ScenarioUpdate
 from app.services.audit import audit
 from app.services.scenarios import ScenarioRejected, build_document, public_view
 
 router = APIRouter(prefix="/api/scenarios", tags=["scenarios"], responses=errors(401))
-
-RowId = Annotated[int, Path(ge=1, le=MAX_ID)]
 
 
 def _row(db: DbDep, scenario_id: int) -> Scenario:
@@ -72,13 +70,13 @@ def create_scenario(
 
 
 @router.get("/{scenario_id}", response_model=ScenarioDetail, responses=errors(404))
-def read_scenario(scenario_id: RowId, db: DbDep, _user: CurrentUser) -> dict[str, Any]:
+def read_scenario(scenario_id: PathId, db: DbDep, _user: CurrentUser) -> dict[str, Any]:
     return public_view(_row(db, scenario_id), detail=True)
 
 
 @router.put("/{scenario_id}", response_model=ScenarioDetail, responses=errors(400, 403, 404, 409))
 def replace_scenario(
-    scenario_id: RowId, body: ScenarioUpdate, db: DbDep, user: StaffWriter, request: Request
+    scenario_id: PathId, body: ScenarioUpdate, db: DbDep, user: StaffWriter, request: Request
 ) -> dict[str, Any]:
     row = _row(db, scenario_id)
     if row.builtin:
@@ -96,7 +94,9 @@ def replace_scenario(
 @router.delete(
     "/{scenario_id}", status_code=status.HTTP_204_NO_CONTENT, responses=errors(403, 404, 409)
 )
-def delete_scenario(scenario_id: RowId, db: DbDep, user: StaffWriter, request: Request) -> Response:
+def delete_scenario(
+    scenario_id: PathId, db: DbDep, user: StaffWriter, request: Request
+) -> Response:
     row = _row(db, scenario_id)
     if row.builtin:
         raise HTTPException(status.HTTP_409_CONFLICT, "built-in scenarios are read-only")

@@ -4,12 +4,12 @@ from __future__ import annotations
 
 from typing import Annotated
 
-from fastapi import APIRouter, HTTPException, Path, Query, Request, Response, status
+from fastapi import APIRouter, HTTPException, Query, Request, Response, status
 from sqlalchemy import select
 
 from app.api.deps import CurrentUser, DbDep, ServicesDep, StaffWriter
 from app.db.models import Patient, Scenario, SessionEvent, TrainingSession, Wheelchair
-from app.schemas.common import MAX_ID, IsoDatetime, errors
+from app.schemas.common import MAX_ID, IsoDatetime, PathId, errors
 from app.schemas.session import (
     ControlResult,
     EventPublic,
@@ -24,7 +24,6 @@ from app.services.session_control import ControlError, SessionController
 
 router = APIRouter(prefix="/api/sessions", tags=["sessions"], responses=errors(401))
 
-RowId = Annotated[int, Path(ge=1, le=MAX_ID)]
 CONTROL_ERRORS = errors(403, 404, 409, 503)
 
 
@@ -93,13 +92,13 @@ def create_session(
 
 
 @router.get("/{session_id}", response_model=SessionPublic, responses=errors(404))
-def read_session(session_id: RowId, db: DbDep, _user: CurrentUser) -> TrainingSession:
+def read_session(session_id: PathId, db: DbDep, _user: CurrentUser) -> TrainingSession:
     return _session(db, session_id)
 
 
 @router.patch("/{session_id}", response_model=SessionPublic, responses=errors(400, 403, 404, 409))
 def update_session(
-    session_id: RowId, body: SessionUpdate, db: DbDep, user: StaffWriter, request: Request
+    session_id: PathId, body: SessionUpdate, db: DbDep, user: StaffWriter, request: Request
 ) -> TrainingSession:
     row = _session(db, session_id)
     changes = body.model_dump(exclude_unset=True)
@@ -123,7 +122,7 @@ def update_session(
 @router.delete(
     "/{session_id}", status_code=status.HTTP_204_NO_CONTENT, responses=errors(403, 404, 409)
 )
-def delete_session(session_id: RowId, db: DbDep, user: StaffWriter, request: Request) -> Response:
+def delete_session(session_id: PathId, db: DbDep, user: StaffWriter, request: Request) -> Response:
     row = _session(db, session_id)
     if row.state in ("running", "paused"):
         raise HTTPException(status.HTTP_409_CONFLICT, f"session {session_id} is {row.state}")
@@ -135,7 +134,7 @@ def delete_session(session_id: RowId, db: DbDep, user: StaffWriter, request: Req
 
 @router.get("/{session_id}/events", response_model=list[EventPublic], responses=errors(404))
 def session_events(
-    session_id: RowId,
+    session_id: PathId,
     db: DbDep,
     _user: CurrentUser,
     kind: Annotated[str | None, Query(max_length=32)] = None,
@@ -186,7 +185,7 @@ async def _control(
 
 @router.post("/{session_id}/start", response_model=ControlResult, responses=CONTROL_ERRORS)
 async def start_session(
-    session_id: RowId, db: DbDep, user: StaffWriter, services: ServicesDep, request: Request
+    session_id: PathId, db: DbDep, user: StaffWriter, services: ServicesDep, request: Request
 ) -> ControlResult:
     """Load the session into the engine and arm it: the rig homes and calibrates the
     rollers (a few seconds), then the run starts by itself. 409 if another session runs."""
@@ -195,14 +194,14 @@ async def start_session(
 
 @router.post("/{session_id}/pause", response_model=ControlResult, responses=CONTROL_ERRORS)
 async def pause_session(
-    session_id: RowId, db: DbDep, user: StaffWriter, services: ServicesDep, request: Request
+    session_id: PathId, db: DbDep, user: StaffWriter, services: ServicesDep, request: Request
 ) -> ControlResult:
     return await _control("pause", session_id, db, user, services, request)
 
 
 @router.post("/{session_id}/resume", response_model=ControlResult, responses=CONTROL_ERRORS)
 async def resume_session(
-    session_id: RowId, db: DbDep, user: StaffWriter, services: ServicesDep, request: Request
+    session_id: PathId, db: DbDep, user: StaffWriter, services: ServicesDep, request: Request
 ) -> ControlResult:
     """From paused; or, after a cleared fault, re-arm (re-calibrate) and run on."""
     return await _control("resume", session_id, db, user, services, request)
@@ -212,7 +211,7 @@ async def resume_session(
     "/{session_id}/stop", response_model=ControlResult, responses={**errors(400), **CONTROL_ERRORS}
 )
 async def stop_session(
-    session_id: RowId,
+    session_id: PathId,
     db: DbDep,
     user: StaffWriter,
     services: ServicesDep,

@@ -5,11 +5,11 @@ from __future__ import annotations
 
 from typing import Annotated, Literal
 
-from fastapi import APIRouter, HTTPException, Path, Query, status
+from fastapi import APIRouter, HTTPException, Query, status
 from fastapi.responses import StreamingResponse
 
 from app.api.deps import CurrentUser, ServicesDep
-from app.schemas.common import MAX_ID, errors
+from app.schemas.common import PathId, errors
 from app.telemetry_query import csv_stream, iter_telemetry, json_stream
 
 router = APIRouter(prefix="/api/sessions", tags=["telemetry"])
@@ -26,7 +26,7 @@ router = APIRouter(prefix="/api/sessions", tags=["telemetry"])
     },
 )
 def session_telemetry(
-    session_id: Annotated[int, Path(ge=1, le=MAX_ID)],
+    session_id: PathId,
     services: ServicesDep,
     _user: CurrentUser,
     format: Literal["json", "csv"] = "json",

@@ -7,16 +7,16 @@ change that would leave none is refused (409), so no one can lock everybody out.
 
 from __future__ import annotations
 
-from typing import Annotated, Any
+from typing import Any
 
-from fastapi import APIRouter, HTTPException, Path, Request, status
+from fastapi import APIRouter, HTTPException, Request, status
 from sqlalchemy import func, select
 from sqlalchemy.exc import IntegrityError
 from sqlalchemy.orm import Session
 
 from app.api.deps import AdminUser, DbDep, PrincipalDep
 from app.db.models import User
-from app.schemas.common import MAX_ID, errors
+from app.schemas.common import PathId, errors
 from app.schemas.user import UserCreate, UserPublic, UserUpdate
 from app.security.auth import end_user_sessions, revoke_user_tokens
 from app.security.passwords import hash_password
@@ -39,7 +39,6 @@ router = APIRouter(
 
 _NOT_FOUND: dict[int | str, dict[str, Any]] = {404: _detail("no user 42")}
 _LAST_ADMIN = _detail("j.doe is the last active admin: make another user admin first")
-UserId = Annotated[int, Path(ge=1, le=MAX_ID)]
 
 
 def _get_user(db: Session, user_id: int) -> User:
@@ -124,13 +123,13 @@ def create_user(body: UserCreate, admin: AdminUser, request: Request, db: DbDep)
 
 
 @router.get("/{user_id}", responses=_NOT_FOUND)
-def read_user(user_id: UserId, _admin: AdminUser, db: DbDep) -> UserPublic:
+def read_user(user_id: PathId, _admin: AdminUser, db: DbDep) -> UserPublic:
     return UserPublic.model_validate(_get_user(db, user_id))
 
 
 @router.patch("/{user_id}", responses={**errors(400), **_NOT_FOUND, 409: _LAST_ADMIN})
 def update_user(
-    user_id: UserId,
+    user_id: PathId,
     body: UserUpdate,
     admin: AdminUser,
     principal: PrincipalDep,
@@ -172,7 +171,7 @@ def update_user(
 @router.delete(
     "/{user_id}", status_code=status.HTTP_204_NO_CONTENT, responses={**_NOT_FOUND, 409: _LAST_ADMIN}
 )
-def deactivate_user(user_id: UserId, admin: AdminUser, request: Request, db: DbDep) -> None:
+def deactivate_user(user_id: PathId, admin: AdminUser, request: Request, db: DbDep) -> None:
     """Deactivate (accounts are kept for the audit log); ends sessions, revokes tokens."""
     user = _get_user(db, user_id)
     if not user.active:

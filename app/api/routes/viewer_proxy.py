@@ -26,7 +26,7 @@ from typing import Annotated, Any, cast
 from urllib.parse import urlsplit
 
 import httpx
-from fastapi import APIRouter, HTTPException, Path, Query, Request, WebSocket, status
+from fastapi import APIRouter, HTTPException, Query, Request, WebSocket, status
 from fastapi.responses import JSONResponse, RedirectResponse, Response
 from pydantic import BaseModel, Field
 from starlette.concurrency import run_in_threadpool
@@ -37,6 +37,7 @@ from websockets.typing import Subprotocol
 
 from app.api.deps import CurrentUser, ServicesDep
 from app.api.routes.live import RECHECK_S, still_signed_in
+from app.schemas.common import PathId
 from app.security.auth import Principal, resolve_principal
 from app.services.container import Services
 
@@ -202,7 +203,7 @@ def _error(description: str) -> dict[str, Any]:
     },
 )
 async def replay_session(
-    session_id: Annotated[int, Path(ge=1, le=MAX_ID)],
+    session_id: PathId,
     _user: CurrentUser,
     services: ServicesDep,
     speed: Annotated[float, Query(ge=0.1, le=16.0, description="playback speed [×]")] = 1.0,
