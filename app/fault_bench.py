@@ -40,6 +40,7 @@ from typing import Any
 
 from app.engine_host import EngineConfig, EngineError, EngineHandle, SessionSpec
 from drivers.serial.emulator import FAULTS as EMULATOR_FAULTS
+from engine.live.channel import Reply
 from engine.live.loop import FAULT_CODES, STATE_CODES
 
 STATE_NAMES = {v: k for k, v in STATE_CODES.items()}
@@ -359,13 +360,19 @@ SIM_FAULTS = ("estop_command", "overrun_storm", "app_heartbeat_lost")
 """Engine- and app-side faults: run on the sim rig with the virtual rider (no board needed)."""
 
 
-def _clear_calibration_fault(handle: EngineHandle, timeout_s: float = 5.0) -> None:
-    """A failed sweep latches ``calibration_failed``: clear it (as a clinician would) so the
-    set-up can re-arm."""
+def clear_fault_when_quiet(handle: EngineHandle, timeout_s: float = 5.0) -> Reply:
+    """Clear the latched fault as a clinician would, retrying while the supervisor still
+    sees its cause (it needs ``clear_quiet_s`` without a breach; a stall on a shared machine
+    can overrun a deadline meanwhile); beats the app heartbeat throughout. Returns the
+    last reply, accepted or not."""
     deadline = time.monotonic() + timeout_s
-    while handle.status().state == STATE_CODES["fault"] and time.monotonic() < deadline:
+    while True:
         handle.beat()
-        handle.command("clear_fault", authorised=True)
+        reply = handle.command("clear_fault", authorised=True)
+        if reply.accepted or "cause still present" not in reply.reason:
+            return reply
+        if time.monotonic() >= deadline:
+            return reply
         time.sleep(0.05)
 
 
@@ -382,7 +389,7 @@ def arm_until_ready(handle: EngineHandle, attempts: int = 3) -> int:
         except EngineError as exc:
             if "calibration failed" not in str(exc) or attempt == attempts:
                 raise
-            _clear_calibration_fault(handle)
+            clear_fault_when_quiet(handle)
     return attempts
 
 

@@ -150,6 +150,7 @@ class Supervisor:
         # Last tick's inputs that a transition starts from.
         self._last_t = -math.inf
         self._last_violation_t = -math.inf
+        self._last_violation = "e-stop command"
         self._last_positions: tuple[float, ...] = ()
         self._last_zero_flags = 0
         self._last_estop = False
@@ -230,7 +231,9 @@ class Supervisor:
                     f"all of {want:#b} must be covered",
                 )
         if cmd is C.ESTOP:
-            self._last_violation_t = max(self._last_violation_t, self._last_t)
+            if self._last_t >= self._last_violation_t:
+                self._last_violation_t = self._last_t
+                self._last_violation = "e-stop command"
             if state is not S.ESTOP:
                 self._latch(S.ESTOP, FaultRecord(FaultCode.ESTOP_COMMAND, "e-stop command", t_s))
             return CommandResult(True, "estop accepted", str(self._state))
@@ -250,7 +253,10 @@ class Supervisor:
         quiet = self._last_t - self._last_violation_t
         need = self.limits.clear_quiet_s
         if quiet < need:
-            return f"cause still present (last breach {quiet:.3f} s ago, needs {need:g} s clear)"
+            return (
+                f"cause still present (last breach {self._last_violation} {quiet:.3f} s ago, "
+                f"needs {need:g} s clear)"
+            )
         age = self._last_app_age
         if age > self.limits.app_heartbeat_timeout_s:
             return f"app heartbeat {age:.3f} s old"
@@ -369,6 +375,7 @@ class Supervisor:
 
     def _on_breach(self, t_s: float, code: FaultCode, detail: str) -> None:
         self._last_violation_t = t_s
+        self._last_violation = str(code)
         state = self._state
         if state is S.ESTOP or (state is S.FAULT and code is not FaultCode.ESTOP_INPUT):
             self.latched_breaches += 1

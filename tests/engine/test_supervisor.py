@@ -206,7 +206,9 @@ def test_clear_fault_needs_authorisation_and_the_cause_gone() -> None:
         "clear_fault rejected: not authorised (a clinician must confirm)"
     )
     reason = h.sup.handle("clear_fault", h.rig.t_s, authorised=True).reason
-    assert reason.startswith("clear_fault rejected: cause still present (last breach 0.000 s")
+    assert reason.startswith(
+        "clear_fault rejected: cause still present (last breach limit_switch 0.000 s"
+    )
     h.rig.limit_flags = 0
     h.run(499)
     assert not h.cmd("clear_fault", authorised=True)  # 0.499 s quiet < 0.5 s

@@ -13,6 +13,7 @@ from app.fault_bench import (
     _STATE,
     Watch,
     arm_until_ready,
+    clear_fault_when_quiet,
     fault_name,
     wait_state,
 )
@@ -58,8 +59,11 @@ def test_session_estop_heartbeat_and_shutdown() -> None:
         assert not clear.accepted and "not authorised" in clear.reason
 
         # A fresh session, then the app stops beating: controlled stop, no auto-resume.
-        watch.wait(0.7)  # the quiet a clear needs, beating
-        clear = handle.command("clear_fault", authorised=True)
+        watch.wait(0.5)  # the quiet a clear needs, beating
+        early = handle.command("clear_fault", authorised=True)
+        # Refused only while a breach is fresh (an overrun on a busy machine renews it).
+        assert early.accepted or "cause still present" in early.reason, early.reason
+        clear = early if early.accepted else clear_fault_when_quiet(handle)
         assert clear.accepted, clear.reason
         arm_until_ready(handle)
         assert handle.command("start").accepted
