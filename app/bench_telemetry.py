@@ -148,6 +148,59 @@ class TelemetryBench:
         return out
 
 
+@dataclass(frozen=True)
+class RecordedSession:
+    """A synthetic session recorded through the real recorder into a SQLite file."""
+
+    session_id: int
+    samples: int
+    flush_s: tuple[float, ...]
+
+
+def record_synthetic_session(
+    factory: Callable[[], Any],
+    rows: NDArray[np.float64],
+    progress: Callable[[float], None] | None = None,
+    scenario_name: str = "mixed_course",
+) -> RecordedSession:
+    """Create a patient, a scenario row and a running session, and record ``rows`` into it
+    through :class:`SessionRecorder` in drains of ``FLUSH_S`` worth, flushed back to back."""
+    from engine.scenario import load_scenario
+
+    built_in = load_scenario(scenario_name)
+    with factory() as db:
+        patient = Patient(identifier="BENCH", full_name="Bench", body_mass_kg=75.0)
+        scenario = Scenario(
+            name=scenario_name, title=built_in.title, builtin=True, document=built_in.source
+        )
+        db.add_all([patient, scenario])
+        db.flush()
+        row = TrainingSession(
+            patient_id=patient.id,
+            scenario_id=scenario.id,
+            scheduled_at=dt.datetime.now(dt.UTC),
+            state="running",
+        )
+        db.add(row)
+        db.commit()
+        sid = row.id
+    n = len(rows)
+    source = _Replay(rows, round(FLUSH_S * RATE_HZ))
+    recorder = SessionRecorder(source, factory, flush_s=FLUSH_S)
+    recorder.attach(sid)
+    source.pos = 0  # attach drained (and dropped) one handful: begin afresh
+    flush_s: list[float] = []
+    while source.pos < n:
+        t0 = time.perf_counter()
+        recorder.flush()
+        flush_s.append(time.perf_counter() - t0)
+        if progress is not None and len(flush_s) % 100 == 0:
+            progress(source.pos / n)
+    counts = recorder.detach()
+    assert counts is not None and counts["samples"] == n, counts
+    return RecordedSession(sid, n, tuple(flush_s))
+
+
 def run_bench(
     minutes: float, repeat: int = 3, progress: Callable[[float], None] | None = None
 ) -> TelemetryBench:
@@ -158,33 +211,8 @@ def run_bench(
         engine = make_engine(f"sqlite:///{path}")
         Base.metadata.create_all(engine)
         factory = make_session_factory(engine)
-        with factory() as db:
-            patient = Patient(identifier="BENCH", full_name="Bench", body_mass_kg=75.0)
-            scenario = Scenario(name="mixed_course", document={})
-            db.add_all([patient, scenario])
-            db.flush()
-            row = TrainingSession(
-                patient_id=patient.id,
-                scenario_id=scenario.id,
-                scheduled_at=dt.datetime.now(dt.UTC),
-                state="running",
-            )
-            db.add(row)
-            db.commit()
-            sid = row.id
-        source = _Replay(rows, round(FLUSH_S * RATE_HZ))
-        recorder = SessionRecorder(source, factory, flush_s=FLUSH_S)
-        recorder.attach(sid)
-        source.pos = 0  # attach drained (and dropped) one handful: begin afresh
-        flush_s: list[float] = []
-        while source.pos < n:
-            t0 = time.perf_counter()
-            recorder.flush()
-            flush_s.append(time.perf_counter() - t0)
-            if progress is not None and len(flush_s) % 100 == 0:
-                progress(source.pos / n)
-        counts = recorder.detach()
-        assert counts is not None and counts["samples"] == n, counts
+        recorded = record_synthetic_session(factory, rows, progress)
+        sid, flush_s = recorded.session_id, list(recorded.flush_s)
         with engine.connect() as conn:
             conn.execute(text("PRAGMA wal_checkpoint(TRUNCATE)"))
             blob_bytes, chunks = conn.execute(

@@ -22,7 +22,7 @@ from __future__ import annotations
 
 import struct
 import zlib
-from typing import Any
+from collections.abc import Callable, Iterable, Iterator, Sequence
 
 import numpy as np
 from numpy.typing import NDArray
@@ -30,6 +30,9 @@ from numpy.typing import NDArray
 from engine.live.channel import TELEMETRY_FIELDS
 
 FloatArray = NDArray[np.float64]
+InflateMap = Callable[
+    [Callable[[bytes], tuple[int, int, bytes]], Iterable[bytes]], Iterator[tuple[int, int, bytes]]
+]
 
 FORMAT_VERSION = 1
 COLUMNS: tuple[str, ...] = ("seq", *TELEMETRY_FIELDS)
@@ -45,6 +48,20 @@ MAX_SAMPLES = 10_000_000
 ZLIB_LEVEL = 6
 
 _HEADER = struct.Struct("<BBIq")
+
+
+def _runs(columns: tuple[int, ...]) -> tuple[tuple[int, int, int], ...]:
+    """(first, end, offset in ``columns``) of each run of consecutive column numbers."""
+    out: list[tuple[int, int, int]] = []
+    for i, c in enumerate(columns):
+        if out and out[-1][1] == c:
+            out[-1] = (out[-1][0], c + 1, out[-1][2])
+        else:
+            out.append((c, c + 1, i))
+    return tuple(out)
+
+
+_PHYSICAL_RUNS = _runs(PHYSICAL_COLUMNS)
 _BYTES_PER_SAMPLE = 8 + 4 * len(PHYSICAL_COLUMNS) + len(CODE_COLUMNS)
 
 
@@ -53,12 +70,6 @@ def _shuffle(plane: NDArray[np.generic]) -> bytes:
     n, k = plane.shape
     raw = np.ascontiguousarray(plane).view(np.uint8).reshape(n, k, plane.itemsize)
     return raw.transpose(1, 2, 0).tobytes()
-
-
-def _unshuffle(raw: bytes, n: int, k: int, dtype: type[np.unsignedinteger[Any]]) -> NDArray[Any]:
-    size = np.dtype(dtype).itemsize
-    planes = np.frombuffer(raw, dtype=np.uint8).reshape(k, size, n)
-    return np.ascontiguousarray(planes.transpose(2, 0, 1)).view(dtype).reshape(n, k)
 
 
 def split_contiguous(rows: FloatArray) -> list[FloatArray]:
@@ -109,11 +120,8 @@ def encode_chunk(rows: FloatArray) -> bytes:
     return header + zlib.compress(body, ZLIB_LEVEL)
 
 
-def decode_chunk(blob: bytes) -> FloatArray:
-    """Unpack a blob of :func:`encode_chunk` into an ``n × 23`` float64 array.
-
-    Raises ``ValueError`` naming what is wrong for a blob that is not a version-1 chunk.
-    """
+def _inflate(blob: bytes) -> tuple[int, int, bytes]:
+    """Check a blob's header and inflate its body: ``(n, seq_first, body)``."""
     if len(blob) < _HEADER.size:
         raise ValueError(f"telemetry blob too short: {len(blob)} bytes")
     version, fields, n, seq_first = _HEADER.unpack_from(blob, 0)
@@ -134,19 +142,67 @@ def decode_chunk(blob: bytes) -> FloatArray:
     complete = inflater.eof and not inflater.unconsumed_tail and not inflater.unused_data
     if len(body) != expected or not complete:
         raise ValueError(f"telemetry blob body does not hold {n} samples")
+    return n, seq_first, body
 
+
+def _decode_bodies(n: int, seq_firsts: list[int], bodies: list[bytes]) -> FloatArray:
+    """``g`` inflated bodies of ``n`` samples each, decoded together: ``(g, n, 23)``."""
+    g = len(bodies)
     k = len(PHYSICAL_COLUMNS)
+    raw = np.frombuffer(b"".join(bodies), dtype=np.uint8).reshape(g, n * _BYTES_PER_SAMPLE)
     t_end = 8 * n
     p_end = t_end + 4 * k * n
-    t_bits = np.cumsum(_unshuffle(body[:t_end], n, 1, np.uint64)[:, 0], dtype=np.uint64)
-    zigzag = _unshuffle(body[t_end:p_end], n, k, np.uint32)
-    delta = (zigzag >> np.uint32(1)) ^ (-(zigzag & np.uint32(1))).astype(np.uint32)
-    bits = np.cumsum(delta, axis=0, dtype=np.uint32)
-    codes = np.frombuffer(body[p_end:], dtype=np.int8).reshape(len(CODE_COLUMNS), n)
+    t_planes = raw[:, :t_end].reshape(g, 8, n).transpose(0, 2, 1)
+    t_delta = np.ascontiguousarray(t_planes).view(np.uint64).reshape(g, n)
+    t_bits = np.cumsum(t_delta, axis=1, dtype=np.uint64)
+    p_planes = raw[:, t_end:p_end].reshape(g, k, 4, n).transpose(0, 3, 1, 2)
+    zigzag = p_planes.copy().view(np.uint32).reshape(g, n, k)  # our own: modified in place
+    # Zigzag back to two's complement, (z >> 1) ^ -(z & 1), in uint32 (0 - 1 wraps to all
+    # ones) and in place: fresh large temporaries cost more in page faults than the arithmetic.
+    delta = zigzag & np.uint32(1)
+    np.subtract(np.uint32(0), delta, out=delta)
+    zigzag >>= np.uint32(1)
+    delta ^= zigzag
+    bits = np.cumsum(delta, axis=1, dtype=np.uint32, out=delta)
+    codes = raw[:, p_end:].view(np.int8).reshape(g, len(CODE_COLUMNS), n)
 
-    out = np.empty((n, N_COLUMNS), dtype=np.float64)
-    out[:, 0] = seq_first + np.arange(n, dtype=np.float64)
-    out[:, T_COLUMN] = t_bits.view(np.float64)
-    out[:, PHYSICAL_COLUMNS] = bits.view(np.float32)
-    out[:, CODE_COLUMNS] = codes.T
+    out = np.empty((g, n, N_COLUMNS), dtype=np.float64)
+    out[:, :, 0] = np.asarray(seq_firsts, dtype=np.float64)[:, None] + np.arange(n)
+    out[:, :, T_COLUMN] = t_bits.view(np.float64)
+    physical = bits.view(np.float32)
+    for lo, hi, src in _PHYSICAL_RUNS:  # contiguous column runs: no fancy-index scatter
+        out[:, :, lo:hi] = physical[:, :, src : src + hi - lo]
+    out[:, :, CODE_COLUMNS] = codes.transpose(0, 2, 1)
     return out
+
+
+def decode_chunks(blobs: Sequence[bytes], inflate: InflateMap | None = None) -> FloatArray:
+    """Decode many blobs of :func:`encode_chunk` into one ``N × 23`` float64 array, rows in
+    the order given. Bodies of the same length are decoded together (the per-chunk numpy
+    overhead is most of a small chunk's cost); ``inflate`` maps :func:`_inflate` over the
+    blobs (e.g. a thread pool's ``map``: zlib releases the GIL).
+
+    Raises ``ValueError`` naming what is wrong for a blob that is not a version-1 chunk.
+    """
+    inflated = list((inflate or map)(_inflate, blobs))
+    counts = [n for n, _, _ in inflated]
+    offsets = np.concatenate(([0], np.cumsum(counts))).astype(int)
+    out = np.empty((int(offsets[-1]), N_COLUMNS), dtype=np.float64)
+    by_n: dict[int, list[int]] = {}
+    for i, n in enumerate(counts):
+        by_n.setdefault(n, []).append(i)
+    for n, members in by_n.items():
+        group = _decode_bodies(
+            n, [inflated[i][1] for i in members], [inflated[i][2] for i in members]
+        )
+        for j, i in enumerate(members):
+            out[offsets[i] : offsets[i + 1]] = group[j]
+    return out
+
+
+def decode_chunk(blob: bytes) -> FloatArray:
+    """Unpack a blob of :func:`encode_chunk` into an ``n × 23`` float64 array.
+
+    Raises ``ValueError`` naming what is wrong for a blob that is not a version-1 chunk.
+    """
+    return decode_chunks([blob])

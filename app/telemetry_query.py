@@ -31,7 +31,7 @@ from sqlalchemy import select
 from sqlalchemy.orm import Session
 
 from app.db.models import TelemetryChunk, TrainingSession
-from app.telemetry_codec import CODE_COLUMNS, COLUMNS, T_COLUMN, decode_chunk
+from app.telemetry_codec import CODE_COLUMNS, COLUMNS, T_COLUMN, decode_chunks
 
 FloatArray = NDArray[np.float64]
 
@@ -128,7 +128,7 @@ def _pieces(
         if not page:
             break
         after_seq = page[-1].seq_first
-        rows = np.concatenate([decode_chunk(blob) for _, blob in page])
+        rows = decode_chunks([blob for _, blob in page])
         t = np.round(rows[:, T_COLUMN] - t0, 9)
         rows[:, T_COLUMN] = t
         if from_s is not None or to_s is not None:

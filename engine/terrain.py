@@ -201,6 +201,15 @@ class Terrain:
         k = int(u + 0.5) * self._ny + int(v + 0.5)
         return self.surface_names[self._index_flat[k]]
 
+    def surface_indices(self, x_m: FloatGrid, y_m: FloatGrid) -> IndexGrid:
+        """Vectorised :meth:`surface_at`: the index into :attr:`surface_names` of the
+        nearest node to each point [m] (outside the grid: the edge node; NaN: node 0)."""
+        u = np.nan_to_num((np.asarray(x_m, dtype=np.float64) - self.origin_x_m) * self._inv_h)
+        v = np.nan_to_num((np.asarray(y_m, dtype=np.float64) - self.origin_y_m) * self._inv_h)
+        i = np.clip(np.floor(u + 0.5), 0, self._nx - 1).astype(np.intp)
+        j = np.clip(np.floor(v + 0.5), 0, self._ny - 1).astype(np.intp)
+        return self._surface_index[i, j]
+
     @property
     def bounds(self) -> tuple[float, float, float, float]:
         """(xmin, xmax, ymin, ymax) [m] of the grid nodes."""
