@@ -211,6 +211,7 @@ def _sweep(
     force_per_torque = rig.rim_force_per_motor_torque_per_m
     t0 = clock() if clock is not None else 0.0
     base = _SPEED_BASE_TICKS
+    last_seq = -1
     for k in range(max_ticks):
         t_s = k * period_s if clock is None else _wait_until(clock, t0 + k * period_s) - t0
         sensors = driver.read(t_s if clock is None else t0 + t_s)
@@ -222,23 +223,33 @@ def _sweep(
             reason = abort()
             if reason:
                 raise CalibrationError(f"calibration aborted: {reason}")
-        # The sample's own time (a serial board's reading can be a tick or two old).
+        # The sample's own time (a serial board's reading can be a tick or two old). Over a
+        # serial link a tick can read the same STATE as the tick before (the next one has
+        # not arrived yet): only a new sample enters the fit and the speed estimate; a
+        # repeated one would be a tick with no motion and ~0 s long.
         sample_s = sensors.t_s - t0
-        times.append(sample_s if math.isfinite(sample_s) else t_s)
+        if not math.isfinite(sample_s):
+            sample_s = t_s
+        fresh = not times or (sensors.seq != last_seq and sample_s > times[-1])
+        if fresh:
+            last_seq = sensors.seq
+            times.append(sample_s)
+            reported[0].append(sensors.motor_left_torque_nm * force_per_torque)
+            reported[1].append(sensors.motor_right_torque_nm * force_per_torque)
+        n = len(times)
         cmd = [0.0, 0.0]
         counts = (sensors.encoder_left_counts, sensors.encoder_right_counts)
-        reported[0].append(sensors.motor_left_torque_nm * force_per_torque)
-        reported[1].append(sensors.motor_right_torque_nm * force_per_torque)
         for i, phases in enumerate(sides):
-            p = counts[i] * step_m
-            pos[i].append(p)
-            j = max(0, k - base)
-            span = times[k] - times[j]
-            v = (p - pos[i][j]) / span if span > 0.0 else 0.0
+            if fresh:
+                pos[i].append(counts[i] * step_m)
+            j = max(0, n - 1 - base)
+            span = times[-1] - times[j]
+            v = (pos[i][-1] - pos[i][j]) / span if span > 0.0 else 0.0
             if abs(v) > _OVERSPEED_MPS:
                 raise CalibrationError(f"{phases.side} wheel overspeed ({v:.2f} m/s)")
             force = phases.force_n(t_s, v)
-            forces[i].append(force)
+            if fresh:  # the command that starts with this sample (see _applied_force)
+                forces[i].append(force)
             cmd[i] = force * torque_per_n
         if sides[0].done and sides[1].done:
             break

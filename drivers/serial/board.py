@@ -101,6 +101,10 @@ class BoardModel:
         self.watchdog_tripped = False
         self._rearm_count = 0
         self._last_cmd_s = -math.inf
+        self._not_run_s = 0.0
+        """Time since the latest COMMAND in which the board's loop did not run [s]."""
+        self.not_run_s = 0.0
+        """All such time, for the counters [s]."""
         self.tripped_at_s = math.nan
         """Board time of the latest watchdog trip [s]."""
         self._t_s: float | None = None
@@ -108,7 +112,14 @@ class BoardModel:
         self._enc = (0, 0)
         self._torque_nm = (0.0, 0.0)
         self.counts = dict.fromkeys(
-            ("commands_applied", "stale_commands", "refused", "watchdog_trips"), 0
+            (
+                "commands_applied",
+                "stale_commands",
+                "refused",
+                "watchdog_trips",
+                "stalls_not_counted",
+            ),
+            0,
         )
 
     # ------------------------------------------------------------------ frames in
@@ -159,10 +170,12 @@ class BoardModel:
             in_time = now_s - self._last_cmd_s <= self.watchdog_s
             self._rearm_count = self._rearm_count + 1 if verdict is SEQ_OK and in_time else 1
             self._last_cmd_s = now_s
+            self._not_run_s = 0.0
             if self._rearm_count < REARM_COMMANDS:
                 return None
             self.watchdog_tripped = False
         self._last_cmd_s = now_s
+        self._not_run_s = 0.0
         self._armed = True
         self.echo_seq = cmd.seq
         self.counts["commands_applied"] += 1
@@ -199,9 +212,20 @@ class BoardModel:
             plant.write(RigCommand(0.0, 0.0))
             plant.safe_stop()  # bridges off: no current, no torque, at once
 
+    def did_not_run(self, dt_s: float) -> None:
+        """The board's loop was not running for ``dt_s`` [s] (an emulator's process was not
+        scheduled): the watchdog does not count it. A board's firmware always runs, so the
+        watchdog measures the host's silence only over time in which the board could have
+        heard it; a stall of the host alone still trips it."""
+        if dt_s > 0.0:
+            self._not_run_s += dt_s
+            self.not_run_s += dt_s
+            self.counts["stalls_not_counted"] += 1
+
     def step(self, now_s: float) -> None:
         """Advance the plant and actuators to ``now_s`` and run the watchdog."""
-        if self._armed and not self.watchdog_tripped and now_s - self._last_cmd_s > self.watchdog_s:
+        silent_s = now_s - self._last_cmd_s - self._not_run_s
+        if self._armed and not self.watchdog_tripped and silent_s > self.watchdog_s:
             self.watchdog_tripped = True
             self.tripped_at_s = now_s
             self._rearm_count = 0

@@ -221,18 +221,22 @@ class SerialRigDriver:
         self._state = state
         self._state_at_s = now_s
         # Board clock → host clock: the smallest (arrival − board time) seen is the offset
-        # with the least transport delay; let it creep up slowly for clock drift.
+        # with the least transport delay; let it creep up slowly for clock drift. ``now_s``
+        # must be no earlier than the frame's arrival (taken after the read that returned
+        # it), or one frame stamped before a preemption drags the offset below the true
+        # one and every later sample time moves by that much.
         offset = now_s - state.board_time_us * 1e-6
         self._clock_offset_s = min(self._clock_offset_s + 1e-7, offset)
 
     def _drain(self) -> None:
         port = self._port
         feed = self._decoder.feed
-        now = self._clock()
+        clock = self._clock
         while True:
             data = port.read(_READ_CHUNK)
             if not data:
                 return
+            now = clock()  # after the read: these bytes had arrived by now
             for frame in feed(data):
                 if type(frame) is State:
                     self._accept(frame, now)
@@ -246,7 +250,12 @@ class SerialRigDriver:
 
     # ------------------------------------------------------------------ RigDriver
     def read(self, t_s: float) -> RigSensors:
-        """Drain the port (never blocks) and report the newest valid STATE at ``t_s`` [s]."""
+        """Drain the port (never blocks) and report the newest valid STATE at ``t_s`` [s].
+
+        ``t_s`` is the caller's time of this call; the sample's own time is reported on the
+        caller's clock as ``t_s`` minus the sample's age when the call began (not when the
+        drain ended: a preemption inside the call must not move the sample back in time)."""
+        entered_s = self._clock()
         if not self._port_error and not self._closed:
             try:
                 self._drain()
@@ -265,9 +274,11 @@ class SerialRigDriver:
         else:
             fault = _BOARD_FAULT_NAMES[state.fault_code]
             self._link_was_lost = False
-        # Report the sample's own time on the caller's clock: t_s minus the sample's age.
-        age_s = self._clock() - (state.board_time_us * 1e-6 + self._clock_offset_s)
-        sample_t_s = t_s - age_s if 0.0 <= age_s < 1.0 else t_s
+        # Report the sample's own time on the caller's clock: t_s minus the sample's age at
+        # the call's start (a STATE that arrived during this drain is younger than the call:
+        # reported at t_s, at most the drain's duration early).
+        age_s = entered_s - (state.board_time_us * 1e-6 + self._clock_offset_s)
+        sample_t_s = t_s - max(age_s, 0.0) if age_s < 1.0 else t_s
         return _new_record(
             RigSensors,
             (

@@ -43,6 +43,11 @@ WIRE_FAULT_PROBABILITY = 0.3
 """Share of STATE frames hit by ``corrupt``, ``truncate`` or ``replay``."""
 ENCODER_JUMP_COUNTS = 20_000
 _REPLAY_DEPTH = 16
+STALL_S = 0.005
+"""A loop pass that wakes this much later than it asked [s] means this process was not
+scheduled (a busy or virtual machine): the board's watchdog does not count that time (see
+:meth:`BoardModel.did_not_run`). 5 ms is far above a healthy wake-up and a tenth of the
+watchdog."""
 
 
 class _PtyTransport:
@@ -147,6 +152,7 @@ class BoardEmulator:
         self._thread: threading.Thread | None = None
         self._t0 = time.monotonic()
         self._next_state_s = 0.0
+        self._poll_end_s = 0.0
         self._faults: dict[str, float] = {}  # name → until [s on our clock], inf = for good
         self._history: collections.deque[bytes] = collections.deque(maxlen=_REPLAY_DEPTH)
         self.counts = dict.fromkeys(
@@ -255,10 +261,14 @@ class BoardEmulator:
 
     def poll(self, wait_s: float) -> None:
         """One pass of the loop: wait ≤ ``wait_s`` [s] for input, act on it, send what is due."""
+        wait_s = max(wait_s, 0.0)
         data = self._transport.read(wait_s)
         with self._lock:
             now = self.now_s()
             board = self.board
+            late_s = now - self._poll_end_s - wait_s
+            if late_s > STALL_S:
+                board.did_not_run(late_s)
             if data:
                 if self._active("silent", now) or self._active("link_drop", now):
                     self.counts["rx_ignored"] += 1
@@ -279,11 +289,12 @@ class BoardEmulator:
                 self._next_state_s += self.state_period_s
                 if self._next_state_s < now:  # we fell behind: skip, do not burst
                     self._next_state_s = now + self.state_period_s
+            self._poll_end_s = self.now_s()
 
     def serve_forever(self, stop: threading.Event | None = None) -> None:
         """Run the board until ``stop`` (or :meth:`stop`) is set."""
         event = stop if stop is not None else self._stop
-        self._next_state_s = self.now_s()
+        self._next_state_s = self._poll_end_s = self.now_s()
         while not event.is_set() and not self._stop.is_set():
             self.poll(self._next_state_s - self.now_s())
 

@@ -97,6 +97,25 @@ def test_watchdog_trips_after_50_ms_and_rearms_after_five_in_sequence() -> None:
     assert not b.watchdog_tripped and b.bridges_on and b.echo_seq == 3 + REARM_COMMANDS - 1
 
 
+def test_time_the_board_did_not_run_is_not_host_silence() -> None:
+    # 40 ms of it discounted (the emulator's process was not scheduled): 80 ms after the
+    # command the watchdog has heard only 40 ms of silence; 10.1 ms more trips it.
+    b = board_in_session()
+    b.handle(cmd(2), 0.0)
+    b.did_not_run(0.040)
+    b.step(0.080)
+    assert b.bridges_on and not b.watchdog_tripped
+    b.step(0.0901)
+    assert b.watchdog_tripped and b.counts["stalls_not_counted"] == 1
+    # A new COMMAND starts the count afresh: an earlier stall does not stretch the next one.
+    b2 = board_in_session()
+    b2.handle(cmd(2), 0.0)
+    b2.did_not_run(0.040)
+    b2.handle(cmd(3), 0.045)
+    b2.step(0.0951)
+    assert b2.watchdog_tripped
+
+
 def test_replayed_or_old_commands_are_never_applied() -> None:
     b = board_in_session()
     b.handle(cmd(5, 1.0), 0.0)

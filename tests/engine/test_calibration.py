@@ -248,3 +248,31 @@ def test_bad_arguments() -> None:
         run_calibration(SimRigDriver(), RIG, WHEEL_RADIUS_M, rate_hz=0.0)
     with pytest.raises(ValueError, match="wheel_radius_m"):
         run_calibration(SimRigDriver(), RIG, -1.0)
+
+
+class RepeatingDriver(RecordingDriver):
+    """Every third read returns the previous reading again (a serial link's next STATE had
+    not arrived yet): same seq, same sample time."""
+
+    def __init__(self, inner: SimRigDriver) -> None:
+        super().__init__(inner)
+        self.reads = 0
+        self.last: RigSensors | None = None
+
+    def read(self, t_s: float) -> RigSensors:
+        self.reads += 1
+        if self.last is not None and self.reads % 3 == 0:
+            return self.last
+        self.last = self.inner.read(t_s)
+        return self.last
+
+
+def test_a_repeated_reading_is_not_a_tick_without_motion() -> None:
+    # A third of the ticks repeated: before, each became a ~0 s tick with no motion, and
+    # every 0.2 s window containing one was dropped ("too little motion to identify").
+    driver = SimRigDriver(SimRigConfig(seed=0))
+    result = run_calibration(RepeatingDriver(driver), RIG, WHEEL_RADIUS_M)
+    for cal, truth in ((result.left, driver.truth.left), (result.right, driver.truth.right)):
+        assert cal.mass_kg == pytest.approx(truth.mass_kg, rel=0.01)
+        assert abs(cal.coulomb_n - truth.coulomb_n) <= 0.1
+        assert abs(cal.viscous_nspm - truth.viscous_nspm) <= 0.1
