@@ -1,0 +1,637 @@
+"""The session report and the patient-trends page as PDF (reportlab platypus, A4).
+
+:func:`render_session_pdf` lays out a :class:`SessionReport`: who and what, the headline
+figures, the route map and the time plots (:mod:`app.reports.plots`), then the route
+segments, the pushes and the events. :func:`render_trends_pdf` puts a patient's
+:class:`PatientTrends` on one landscape page. Both are pure: values in, bytes out.
+
+Text is set in the PDF standard fonts, which cover Windows-1252 (Western European)
+characters; runs of other characters in names and notes are set in DejaVu Sans (bundled
+with matplotlib), so a name is never shown as black squares. Every free text goes through
+:func:`markup`, which escapes it for reportlab's paragraph markup. Missing values are
+shown as "—".
+"""
+
+from __future__ import annotations
+
+import datetime as dt
+import io
+import itertools
+import math
+from collections.abc import Sequence
+from functools import cache
+from pathlib import Path
+from typing import Any
+from xml.sax.saxutils import escape
+
+import matplotlib
+from PIL import Image
+from reportlab import rl_config
+from reportlab.lib import colors
+from reportlab.lib.pagesizes import A4, landscape
+from reportlab.lib.styles import ParagraphStyle, getSampleStyleSheet
+from reportlab.lib.units import mm
+from reportlab.lib.utils import ImageReader
+from reportlab.pdfbase import pdfmetrics
+from reportlab.pdfbase.ttfonts import TTFont
+from reportlab.pdfgen.canvas import Canvas
+from reportlab.platypus import (
+    Flowable,
+    KeepTogether,
+    Paragraph,
+    SimpleDocTemplate,
+    Spacer,
+    Table,
+    TableStyle,
+)
+
+from app.reports import plots
+from app.reports.context import SessionReport
+from app.reports.trends import PatientTrends
+
+# Binary streams, not ASCII85: without reportlab's optional C accelerator (rl_accel, not a
+# dependency) its pure-Python ASCII85 encoder took 0.1–0.3 s per report for the two
+# figures, as long as drawing them; binary streams are what every PDF reader expects.
+# Only this module uses reportlab.
+rl_config.useA85 = 0
+
+DASH = "—"
+PUSH_ROWS_HEAD = PUSH_ROWS_TAIL = 30
+EVENT_ROWS_HEAD = EVENT_ROWS_TAIL = 100
+TREND_ROWS = 18
+"""Sessions listed on the trends page (the latest ones); the plots show all."""
+UNICODE_FONT = "WheelSimSans"
+FAULT_KINDS = ("fault", "estop")
+
+_base = getSampleStyleSheet()
+BODY = ParagraphStyle("body", parent=_base["BodyText"], fontSize=9, leading=11.5)
+SMALL = ParagraphStyle("small", parent=BODY, fontSize=7.5, leading=9.5, textColor="#444444")
+CELL = ParagraphStyle("cell", parent=BODY, fontSize=7.5, leading=9)
+FAULT_CELL = ParagraphStyle("fault_cell", parent=CELL, fontName="Helvetica-Bold")
+TITLE = ParagraphStyle("title", parent=_base["Title"], alignment=0, fontSize=18, spaceAfter=2)
+H2 = ParagraphStyle("h2", parent=_base["Heading2"], fontSize=12, spaceBefore=8, spaceAfter=4)
+GRID = colors.HexColor("#b0b0b0")
+HEAD_BG = colors.HexColor("#e8e8e8")
+STRIPE = colors.HexColor("#f6f6f6")
+FAULT_BG = colors.HexColor("#fbd5d0")
+
+
+# -- text -----------------------------------------------------------------------------------
+
+
+@cache
+def _unicode_font() -> str:
+    ttf = Path(matplotlib.get_data_path()) / "fonts" / "ttf"
+    pdfmetrics.registerFont(TTFont(UNICODE_FONT, str(ttf / "DejaVuSans.ttf")))
+    pdfmetrics.registerFont(TTFont(UNICODE_FONT + "-Bold", str(ttf / "DejaVuSans-Bold.ttf")))
+    pdfmetrics.registerFontFamily(
+        UNICODE_FONT,
+        normal=UNICODE_FONT,
+        bold=UNICODE_FONT + "-Bold",
+        italic=UNICODE_FONT,
+        boldItalic=UNICODE_FONT + "-Bold",
+    )
+    return UNICODE_FONT
+
+
+def _standard(ch: str) -> bool:
+    try:
+        ch.encode("cp1252")
+    except UnicodeEncodeError:
+        return False
+    return True
+
+
+def markup(text: str) -> str:
+    """``text`` as reportlab paragraph markup: ``&``, ``<`` and ``>`` escaped, line breaks
+    kept, and runs of characters outside Windows-1252 set in a Unicode font."""
+    out: list[str] = []
+    for plain, run in itertools.groupby(text, key=_standard):
+        s = escape("".join(run)).replace("\r\n", "\n").replace("\n", "<br/>")
+        out.append(s if plain else f'<font name="{_unicode_font()}">{s}</font>')
+    return "".join(out)
+
+
+def para(text: str, style: ParagraphStyle = CELL) -> Paragraph:
+    return Paragraph(markup(text), style)
+
+
+def text(value: str) -> str | Paragraph:
+    """A table cell's short text: a plain string (drawn as is, far cheaper than a paragraph,
+    and never parsed as markup) unless it needs the Unicode font; free text that may be long
+    should be a :func:`para`, which wraps."""
+    return value if all(map(_standard, value)) else para(value)
+
+
+def num(value: float | int | None, digits: int = 1) -> str:
+    """``value`` with ``digits`` decimals; "—" for None or a non-finite number."""
+    if value is None or not math.isfinite(value):
+        return DASH
+    s = f"{value:.{digits}f}"
+    return s[1:] if s.startswith("-") and float(s) == 0.0 else s  # no "-0.0"
+
+
+def duration(seconds: float | None) -> str:
+    """Seconds as "1 h 02 min", "3 min 05 s" or "42.0 s"; "—" for None."""
+    if seconds is None or not math.isfinite(seconds):
+        return DASH
+    if round(seconds, 1) < 60.0:  # 59.99 s is "1 min 00 s", as its minutes would say
+        return f"{seconds:.1f} s"
+    total = round(seconds)
+    h, rest = divmod(total, 3600)
+    m, s = divmod(rest, 60)
+    return f"{h} h {m:02d} min" if h else f"{m} min {s:02d} s"
+
+
+def when(t: dt.datetime | None, seconds: bool = False) -> str:
+    """A time in UTC (a naive time is taken as UTC, as the database stores it)."""
+    if t is None:
+        return DASH
+    utc = (t if t.tzinfo else t.replace(tzinfo=dt.UTC)).astimezone(dt.UTC)
+    return utc.strftime("%Y-%m-%d %H:%M:%S UTC" if seconds else "%Y-%m-%d %H:%M UTC")
+
+
+# -- layout pieces ----------------------------------------------------------------------------
+
+
+class RasterFlowable(Flowable):  # type: ignore[misc]  # reportlab is untyped
+    """An RGB image drawn at its physical size (``dpi``), narrowed to the frame if wider."""
+
+    def __init__(self, image: Image.Image, dpi: float = plots.DPI) -> None:
+        super().__init__()
+        self.image = image
+        self.natural = (image.width * 72.0 / dpi, image.height * 72.0 / dpi)
+
+    def wrap(self, availWidth: float, availHeight: float) -> tuple[float, float]:
+        w, h = self.natural
+        scale = min(1.0, availWidth / w)
+        self.width, self.height = w * scale, h * scale
+        return self.width, self.height
+
+    def draw(self) -> None:
+        self.canv.drawImage(ImageReader(self.image), 0, 0, self.width, self.height)
+
+
+def _numbered_canvas(footer: str) -> type[Canvas]:
+    """A canvas that holds its pages back until the end, to write "page i of n"."""
+
+    class NumberedCanvas(Canvas):  # type: ignore[misc]
+        def __init__(self, *args: Any, **kwargs: Any) -> None:
+            super().__init__(*args, **kwargs)
+            self._pages: list[dict[str, Any]] = []
+
+        def showPage(self) -> None:
+            self._pages.append(dict(self.__dict__))
+            self._startPage()
+
+        def save(self) -> None:
+            for i, state in enumerate(self._pages, start=1):
+                self.__dict__.update(state)
+                self.setFont("Helvetica" if all(map(_standard, footer)) else _unicode_font(), 7.5)
+                self.setFillColor(colors.HexColor("#555555"))
+                width = self._pagesize[0]
+                self.drawString(15 * mm, 9 * mm, footer)
+                self.drawRightString(width - 15 * mm, 9 * mm, f"page {i} of {len(self._pages)}")
+                super().showPage()
+            super().save()
+
+    return NumberedCanvas
+
+
+def table(
+    rows: Sequence[Sequence[Any]],
+    widths: Sequence[float] | None = None,
+    header: bool = True,
+    align_from: int = 1,
+    extra: Sequence[tuple[Any, ...]] = (),
+) -> Table:
+    """A grid table: 7.5 pt, a grey header row repeated on each page, striped rows,
+    columns from ``align_from`` on right-aligned (numbers)."""
+    style: list[tuple[Any, ...]] = [
+        ("FONT", (0, 0), (-1, -1), "Helvetica", 7.5, 9),
+        ("GRID", (0, 0), (-1, -1), 0.25, GRID),
+        ("VALIGN", (0, 0), (-1, -1), "MIDDLE"),
+        ("TOPPADDING", (0, 0), (-1, -1), 1.5),
+        ("LEFTPADDING", (0, 0), (-1, -1), 3),
+        ("RIGHTPADDING", (0, 0), (-1, -1), 3),
+        ("BOTTOMPADDING", (0, 0), (-1, -1), 1.5),
+        ("ALIGN", (align_from, 0), (-1, -1), "RIGHT"),
+    ]
+    if header:
+        style += [
+            ("FONT", (0, 0), (-1, 0), "Helvetica-Bold", 7.5, 9),
+            ("BACKGROUND", (0, 0), (-1, 0), HEAD_BG),
+            ("ROWBACKGROUNDS", (0, 1), (-1, -1), [colors.white, STRIPE]),
+            ("VALIGN", (0, 0), (-1, 0), "BOTTOM"),
+        ]
+    t = Table(rows, colWidths=widths, repeatRows=1 if header else 0, hAlign="LEFT")
+    t.setStyle(TableStyle([*style, *extra]))
+    return t
+
+
+def kv_table(title: str, pairs: Sequence[tuple[str, Any]], width: float) -> Table:
+    """A titled two-column table of labels and values."""
+    rows: list[list[Any]] = [[title, ""], *[[k, v] for k, v in pairs]]
+    return table(
+        rows,
+        widths=(0.42 * width, 0.58 * width),
+        align_from=99,
+        extra=(("SPAN", (0, 0), (-1, 0)), ("ROWBACKGROUNDS", (0, 1), (-1, -1), [colors.white])),
+    )
+
+
+def elided(n: int, head: int, tail: int, keep: set[int] | None = None) -> list[int | None]:
+    """Indices ``0 … n-1`` to show: the first ``head``, the last ``tail`` and every index in
+    ``keep``, with ``None`` wherever a run of indices is left out."""
+    if n <= head + tail:
+        return list(range(n))
+    shown = sorted({*range(head), *range(n - tail, n), *(keep or ())})
+    out: list[int | None] = []
+    for a, b in itertools.pairwise([-1, *shown]):
+        if b - a > 1:
+            out.append(None)
+        out.append(b)
+    return out
+
+
+def _gap(shown: Sequence[int | None], k: int) -> int:
+    """How many indices the ``None`` at ``shown[k]`` stands for."""
+    before, after = shown[k - 1], shown[k + 1]
+    assert before is not None and after is not None  # elided() never puts two None together
+    return after - before - 1
+
+
+def _omitted_row(width: int, text: str) -> list[Any]:
+    return [para(text, SMALL), *[""] * (width - 1)]
+
+
+def _document(
+    buf: io.BytesIO, report_title: str, pagesize: tuple[float, float], compress: bool
+) -> SimpleDocTemplate:
+    return SimpleDocTemplate(
+        buf,
+        pagesize=pagesize,
+        leftMargin=15 * mm,
+        rightMargin=15 * mm,
+        topMargin=14 * mm,
+        bottomMargin=16 * mm,
+        title=report_title,
+        author="WheelSim",
+        creator="WheelSim",
+        pageCompression=1 if compress else 0,
+    )
+
+
+# -- the session report -------------------------------------------------------------------------
+
+
+def _header(report: SessionReport, width: float) -> list[Flowable]:
+    s, p, c, sc = report.session, report.patient, report.wheelchair, report.scenario
+    m = report.metrics
+    date = when(s.started_at) if s.started_at else f"{when(s.scheduled_at)} (scheduled)"
+    title = [
+        Paragraph("WheelSim session report", TITLE),
+        Paragraph(f"Session {s.id} · {markup(sc.title)} · {date} · {markup(s.state)}", BODY),
+        Spacer(1, 3 * mm),
+    ]
+    half = (width - 4 * mm) / 2.0
+    ident = kv_table(
+        "Report",
+        [
+            ("Session", str(s.id)),
+            ("Date", date),
+            ("State", para(s.state)),
+            ("Software version", para(report.software_version)),
+            ("Generated at", when(report.generated_at, seconds=True)),
+        ],
+        half,
+    )
+    patient = [
+        ("Identifier", para(p.identifier)),
+        ("Name", para(p.full_name)),
+        ("Body mass [kg]", num(p.body_mass_kg)),
+    ]
+    chair: list[tuple[str, Any]] = (
+        [("Wheelchair", "none recorded")]
+        if c is None
+        else [
+            ("Wheelchair", para(c.name)),
+            ("Chair mass [kg]", num(c.chair_mass_kg)),
+            ("Wheel / rim radius [m]", f"{num(c.wheel_radius_m, 3)} / {num(c.rim_radius_m, 3)}"),
+            ("Track width [m]", num(c.track_width_m, 3)),
+            ("Centre-of-mass offset [m]", num(c.com_offset_m, 3)),
+            ("Yaw inertia [kg·m²]", num(c.yaw_inertia_kgm2, 2)),
+        ]
+    )
+    expected = s.samples + s.lost_samples
+    lost_pct = 100.0 * s.lost_samples / expected if expected else None
+    session = [
+        ("Scenario", para(f"{sc.title} ({sc.name})")),
+        ("Route length [m]", num(sc.length_m)),
+        ("Max grade / cross-slope [%]", f"{num(sc.max_grade_pct)} / {num(sc.max_cross_slope_pct)}"),
+        ("Mode / controller", para(f"{s.mode} / {s.controller}")),
+        ("Rider", para(s.rider or DASH)),
+        ("Running / recorded", f"{duration(m.running_s)} / {duration(m.recorded_s)}"),
+        ("Samples / lost", f"{s.samples:,} / {s.lost_samples:,} ({num(lost_pct, 2)} %)"),
+        ("Loop / analysis rate [Hz]", f"{num(report.source_rate_hz, 0)} / {num(m.rate_hz, 0)}"),
+    ]
+    grid = Table(
+        [
+            [ident, kv_table("Patient", patient, half)],
+            [kv_table("Scenario and session", session, half), kv_table("Wheelchair", chair, half)],
+        ],
+        colWidths=(half + 4 * mm, half),
+        hAlign="LEFT",
+        style=[
+            ("VALIGN", (0, 0), (-1, -1), "TOP"),
+            ("LEFTPADDING", (0, 0), (-1, -1), 0),
+            ("RIGHTPADDING", (0, 0), (-1, -1), 0),
+            ("BOTTOMPADDING", (0, 0), (-1, -1), 3),
+        ],
+    )
+    out = [*title, grid]
+    if s.notes.strip():
+        out.append(Paragraph(f"<b>Notes:</b> {markup(s.notes)}", BODY))
+    return out
+
+
+def _goals_reached(report: SessionReport) -> str:
+    names = [g[0] for g in report.scenario.goals]
+    messages = {e.message for e in report.goals_reached}
+    reached = [n for n in names if f"goal {n!r} reached" in messages]
+    if not names:
+        return "no goals"
+    return f"{len(reached)} of {len(names)}" + (f" ({', '.join(reached)})" if reached else "")
+
+
+SIDE_ROWS: tuple[tuple[str, str, int, str | None], ...] = (
+    ("Pushes [count]", "push_count", 0, "push_count_pct"),
+    ("Push frequency [1/min]", "push_frequency_per_min", 1, None),
+    ("Mean push time [s]", "mean_push_time_s", 2, "push_time_pct"),
+    ("Mean recovery time [s]", "mean_recovery_time_s", 2, None),
+    ("Mean cycle time [s]", "mean_cycle_time_s", 2, None),
+    ("Mean peak force [N]", "mean_peak_force_n", 1, "peak_force_pct"),
+    ("Max peak force [N]", "max_peak_force_n", 1, None),
+    ("Mean power [W]", "mean_power_w", 1, None),
+    ("Work [J]", "work_j", 1, "work_pct"),
+    ("Negative work [J]", "negative_work_j", 1, None),
+    ("Smoothness [1]", "mean_smoothness", 2, None),
+)
+"""(label with unit, :class:`SideSummary` field, decimals, :class:`Symmetry` field)."""
+
+
+def _headline(report: SessionReport, width: float) -> list[Flowable]:
+    m, pp = report.metrics, report.metrics.push_params
+    totals = [
+        ["Distance [m]", num(m.distance_m), "Mean speed [m/s]", num(m.mean_speed_mps, 2)],
+        ["Running time", duration(m.running_s), "Peak speed [m/s]", num(m.peak_speed_mps, 2)],
+        ["Goals reached", para(_goals_reached(report)), "Route time [s]", num(report.route_time_s)],
+        ["Fidelity estimate [%]", num(m.fidelity_rms_pct), "", ""],
+    ]
+    w4 = width / 4.0
+    rows: list[list[Any]] = [["Per side", "Left", "Right", "Symmetry index [%]"]]
+    for label, name, digits, si in SIDE_ROWS:
+        rows.append(
+            [
+                label,
+                num(getattr(m.left, name), digits),
+                num(getattr(m.right, name), digits),
+                num(getattr(m.symmetry, si)) if si else "",
+            ]
+        )
+    note = Paragraph(
+        f"A push is a stretch of rim power P = F·v above {pp.onset_power_w:g} W that reaches "
+        f"{pp.power_threshold_w:g} W. Symmetry index = 100·(L − R)/((L + R)/2): 0 is "
+        "symmetric, positive when the left side did more. Smoothness = mean / peak force "
+        "of a push. Fidelity estimate = RMS of roller minus virtual wheel speed over the "
+        "mean virtual wheel speed (the loop's own tracking error).",
+        SMALL,
+    )
+    return [
+        Paragraph("Headline figures", H2),
+        table(totals, (w4,) * 4, header=False, align_from=99),
+        Spacer(1, 2 * mm),
+        table(rows, (w4 * 1.3, w4 * 0.8, w4 * 0.8, w4 * 1.1)),
+        Spacer(1, 1 * mm),
+        note,
+    ]
+
+
+def _route_map(report: SessionReport, width: float) -> list[Flowable]:
+    scenario = report.terrain_scenario
+    caption = (
+        "Surfaces and height contours of the terrain; dashed: the route; circles: the "
+        "goals; the trajectory coloured by the virtual chair's speed, from the black dot."
+        if scenario is not None
+        else "The scenario no longer builds: no terrain or route, only the trajectory."
+    )
+    image = plots.route_map(report.series, scenario, report.scenario.goals, width / 72.0)
+    return [KeepTogether([Paragraph("Route map", H2), RasterFlowable(image), para(caption, SMALL)])]
+
+
+def _over_time(report: SessionReport, width: float) -> list[Flowable]:
+    threshold = report.metrics.push_params.power_threshold_w
+    image = plots.time_series(report.series, threshold, width / 72.0)
+    return [KeepTogether([Paragraph("Over time", H2), RasterFlowable(image)])]
+
+
+Column = tuple[str, str, int | None]
+"""(header with unit, field, decimals; None: the value as text)."""
+SEGMENT_COLUMNS: tuple[Column, ...] = (
+    ("No.", "number", 0),
+    ("Slope", "slope", None),
+    ("Surface", "surface", None),
+    ("Mean\ngrade\n[%]", "mean_grade_pct", 1),
+    ("Mean\ncross-\nslope [%]", "mean_cross_slope_pct", 1),
+    ("Start\n[s]", "start_s", 1),
+    ("Dura-\ntion\n[s]", "duration_s", 1),
+    ("Dis-\ntance\n[m]", "distance_m", 1),
+    ("Mean\nspeed\n[m/s]", "mean_speed_mps", 2),
+    ("Work L\n[J]", "work_left_j", 1),
+    ("Work R\n[J]", "work_right_j", 1),
+    ("Pushes\nL\n[count]", "pushes_left", 0),
+    ("Pushes\nR\n[count]", "pushes_right", 0),
+)
+PUSH_COLUMNS: tuple[Column, ...] = (
+    ("Side", "side", None),
+    ("No.", "number", 0),
+    ("Start\n[s]", "start_s", 2),
+    ("Push\n[s]", "push_time_s", 2),
+    ("Reco-\nvery\n[s]", "recovery_time_s", 2),
+    ("Cycle\n[s]", "cycle_time_s", 2),
+    ("Peak\nforce\n[N]", "peak_force_n", 1),
+    ("Mean\nforce\n[N]", "mean_force_n", 1),
+    ("Peak\npower\n[W]", "peak_power_w", 1),
+    ("Mean\npower\n[W]", "mean_power_w", 1),
+    ("Work\n[J]", "work_j", 1),
+    ("Nega-\ntive\nwork [J]", "negative_work_j", 2),
+    ("Smooth-\nness\n[1]", "smoothness", 2),
+)
+
+
+def _cells(row: object, columns: Sequence[Column]) -> list[Any]:
+    out: list[Any] = []
+    for _, name, digits in columns:
+        v = getattr(row, name)
+        out.append(num(v, digits) if digits is not None else text(str(v)))
+    return out
+
+
+def _segments(report: SessionReport, width: float) -> list[Flowable]:
+    title = Paragraph("Route segments", H2)
+    segments = report.metrics.segments
+    if not segments:
+        return [title, Paragraph("No running time: no segments.", BODY)]
+    rows = [[c[0] for c in SEGMENT_COLUMNS], *(_cells(g, SEGMENT_COLUMNS) for g in segments)]
+    widths = [8 * mm, 17 * mm, 19 * mm, *[(width - 44 * mm) / 10] * 10]
+    return [title, table(rows, widths, align_from=3)]
+
+
+def _pushes(report: SessionReport, width: float) -> list[Flowable]:
+    pushes = report.metrics.pushes
+    title = Paragraph(f"Pushes ({len(pushes)}, both sides in time order)", H2)
+    if not pushes:
+        return [title, Paragraph("No pushes found.", BODY)]
+    rows: list[list[Any]] = [[c[0] for c in PUSH_COLUMNS]]
+    extra: list[tuple[Any, ...]] = []
+    shown = elided(len(pushes), PUSH_ROWS_HEAD, PUSH_ROWS_TAIL)
+    for k, i in enumerate(shown):
+        if i is None:
+            extra.append(("SPAN", (0, len(rows)), (-1, len(rows))))
+            note = f"… {_gap(shown, k)} pushes omitted here; the pushes CSV has all {len(pushes)}."
+            rows.append(_omitted_row(len(PUSH_COLUMNS), note))
+        else:
+            rows.append(_cells(pushes[i], PUSH_COLUMNS))
+    widths = [12 * mm, 10 * mm, *[(width - 22 * mm) / 11] * 11]
+    return [title, table(rows, widths, align_from=1, extra=extra)]
+
+
+def _events(report: SessionReport, width: float) -> list[Flowable]:
+    events = report.events
+    faults = {i for i, e in enumerate(events) if e.kind in FAULT_KINDS}
+    rows: list[list[Any]] = [["Time [s]", "Clock [UTC]", "Kind", "Message"]]
+    extra: list[tuple[Any, ...]] = []
+    shown = elided(len(events), EVENT_ROWS_HEAD, EVENT_ROWS_TAIL, faults)
+    for k, i in enumerate(shown):
+        if i is None:
+            extra.append(("SPAN", (0, len(rows)), (-1, len(rows))))
+            note = f"… {_gap(shown, k)} events omitted here (every fault is listed)."
+            rows.append(_omitted_row(4, note))
+            continue
+        e = events[i]
+        if i in faults:
+            extra += [
+                ("BACKGROUND", (0, len(rows)), (-1, len(rows)), FAULT_BG),
+                ("FONT", (0, len(rows)), (-1, len(rows)), "Helvetica-Bold", 7.5, 9),
+            ]
+        style = FAULT_CELL if i in faults else CELL
+        clock = (e.at if e.at.tzinfo else e.at.replace(tzinfo=dt.UTC)).astimezone(dt.UTC)
+        rows.append(
+            [num(e.t_s, 2), clock.strftime("%H:%M:%S"), para(e.kind, style), para(e.message, style)]
+        )
+    title = Paragraph(
+        f"Events and faults ({len(events)}, {len(faults)} fault{'s' * (len(faults) != 1)})", H2
+    )
+    if not events:
+        return [title, Paragraph("No events.", BODY)]
+    widths = [16 * mm, 20 * mm, 22 * mm, width - 58 * mm]
+    return [
+        title,
+        table(rows, widths, align_from=99, extra=[("ALIGN", (0, 0), (0, -1), "RIGHT"), *extra]),
+    ]
+
+
+def _story(report: SessionReport, width: float) -> list[Flowable]:
+    return [
+        *_header(report, width),
+        *_headline(report, width),
+        *_route_map(report, width),
+        *_segments(report, width),
+        *_over_time(report, width),
+        *_pushes(report, width),
+        *_events(report, width),
+    ]
+
+
+def render_session_pdf(report: SessionReport, compress: bool = True) -> bytes:
+    """The session's report as an A4 PDF (see the module docstring). ``compress=False``
+    leaves the page streams readable, for tests that search the text."""
+    buf = io.BytesIO()
+    doc = _document(buf, f"WheelSim session {report.session.id}", A4, compress)
+    doc.subject = f"Session report of patient {report.patient.identifier}"
+    footer = (
+        f"WheelSim session report · patient {report.patient.identifier} · "
+        f"session {report.session.id}"
+    )
+    doc.build(_story(report, doc.width), canvasmaker=_numbered_canvas(footer))
+    return buf.getvalue()
+
+
+# -- the trends page ------------------------------------------------------------------------------
+
+
+def render_trends_pdf(trends: PatientTrends, compress: bool = True) -> bytes:
+    """A patient's trends on one landscape A4 page: who, the figures over session date
+    and a table of the latest sessions."""
+    buf = io.BytesIO()
+    p = trends.patient
+    doc = _document(buf, f"WheelSim trends of {p.identifier}", landscape(A4), compress)
+    pts = trends.points
+    story: list[Flowable] = [
+        Paragraph("WheelSim patient trends", TITLE),
+        Paragraph(
+            f"<b>{markup(p.identifier)}</b> · {markup(p.full_name)} · body mass "
+            f"{num(p.body_mass_kg)} kg · {len(pts)} analysed session{'s' * (len(pts) != 1)}"
+            f" · generated {when(trends.generated_at, seconds=True)}",
+            BODY,
+        ),
+        Spacer(1, 4 * mm),
+    ]
+    if not pts:
+        story.append(Paragraph("No analysed sessions yet.", BODY))
+    else:
+        story.append(RasterFlowable(plots.trend_panels(pts, width_in=doc.width / 72.0)))
+        story.append(Spacer(1, 3 * mm))
+        header = [
+            "Date\n[UTC]",
+            "Session",
+            "Scenario",
+            "Running\ntime [min]",
+            "Distance\n[m]",
+            "Push freq.\n[1/min]",
+            "Mean peak\nforce [N]",
+            "Mean speed\n[m/s]",
+            "Peak-force\nsymmetry [%]",
+            "Route\ntime [s]",
+        ]
+        shown = pts[-TREND_ROWS:]
+        rows: list[list[Any]] = [header]
+        for t in shown:
+            title = t.scenario if len(t.scenario) <= 40 else t.scenario[:39] + "…"
+            rows.append(
+                [
+                    when(t.date),
+                    str(t.session_id),
+                    para(title),
+                    num(t.running_s / 60.0),
+                    num(t.distance_m),
+                    num(t.push_frequency_per_min),
+                    num(t.mean_peak_force_n),
+                    num(t.mean_speed_mps, 2),
+                    num(t.symmetry_peak_force_pct),
+                    num(t.route_time_s),
+                ]
+            )
+        widths = [32 * mm, 16 * mm, 60 * mm, *[22.7 * mm] * 7]
+        story.append(table(rows, widths, align_from=3))
+        if len(pts) > len(shown):
+            story.append(
+                Paragraph(
+                    f"The latest {len(shown)} of {len(pts)} sessions are listed; "
+                    "the plots show all of them.",
+                    SMALL,
+                )
+            )
+    footer = f"WheelSim patient trends · patient {p.identifier}"
+    doc.build(story, canvasmaker=_numbered_canvas(footer))
+    return buf.getvalue()
