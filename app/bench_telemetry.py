@@ -163,22 +163,32 @@ def record_synthetic_session(
     progress: Callable[[float], None] | None = None,
     scenario_name: str = "mixed_course",
 ) -> RecordedSession:
-    """Create a patient, a scenario row and a running session, and record ``rows`` into it
+    """A running session (of patient ``BENCH`` on the built-in ``scenario_name``, both made
+    if missing), with ``rows`` recorded into it
     through :class:`SessionRecorder` in drains of ``FLUSH_S`` worth, flushed back to back."""
     from engine.scenario import load_scenario
 
     built_in = load_scenario(scenario_name)
     with factory() as db:
-        patient = Patient(identifier="BENCH", full_name="Bench", body_mass_kg=75.0)
-        scenario = Scenario(
-            name=scenario_name, title=built_in.title, builtin=True, document=built_in.source
-        )
-        db.add_all([patient, scenario])
+        patient = db.scalar(select(Patient).where(Patient.identifier == "BENCH"))
+        if patient is None:
+            patient = Patient(identifier="BENCH", full_name="Bench", body_mass_kg=75.0)
+            db.add(patient)
+        scenario = db.scalar(select(Scenario).where(Scenario.name == scenario_name))
+        if scenario is None:
+            scenario = Scenario(
+                name=scenario_name,
+                title=built_in.title,
+                builtin=True,
+                document=built_in.source,
+            )
+            db.add(scenario)
         db.flush()
         row = TrainingSession(
             patient_id=patient.id,
             scenario_id=scenario.id,
             scheduled_at=dt.datetime.now(dt.UTC),
+            started_at=dt.datetime.now(dt.UTC),
             state="running",
         )
         db.add(row)

@@ -23,6 +23,7 @@ from __future__ import annotations
 import struct
 import zlib
 from collections.abc import Callable, Iterable, Iterator, Sequence
+from dataclasses import dataclass
 
 import numpy as np
 from numpy.typing import NDArray
@@ -145,8 +146,33 @@ def _inflate(blob: bytes) -> tuple[int, int, bytes]:
     return n, seq_first, body
 
 
-def _decode_bodies(n: int, seq_firsts: list[int], bodies: list[bytes]) -> FloatArray:
-    """``g`` inflated bodies of ``n`` samples each, decoded together: ``(g, n, 23)``."""
+@dataclass(frozen=True)
+class DecodedColumns:
+    """Decoded chunks as stored, without widening: ``seq`` (int64), ``t_s`` (float64,
+    engine clock), ``physical`` (float32, ``N × 19`` in ``PHYSICAL_COLUMNS`` order) and
+    ``codes`` (int8, ``N × 2``: state, fault). For readers that reduce the data at once."""
+
+    seq: NDArray[np.int64]
+    t_s: FloatArray
+    physical: NDArray[np.float32]
+    codes: NDArray[np.int8]
+
+    def __len__(self) -> int:
+        return len(self.seq)
+
+    def rows(self) -> FloatArray:
+        """The ``N × 23`` float64 rows ``(seq, *TELEMETRY_FIELDS)``."""
+        out = np.empty((len(self.seq), N_COLUMNS), dtype=np.float64)
+        out[:, 0] = self.seq
+        out[:, T_COLUMN] = self.t_s
+        for lo, hi, src in _PHYSICAL_RUNS:  # contiguous column runs: no fancy-index scatter
+            out[:, lo:hi] = self.physical[:, src : src + hi - lo]
+        out[:, CODE_COLUMNS] = self.codes
+        return out
+
+
+def _decode_bodies(n: int, seq_firsts: list[int], bodies: list[bytes]) -> DecodedColumns:
+    """``g`` inflated bodies of ``n`` samples each, decoded together, chunk after chunk."""
     g = len(bodies)
     k = len(PHYSICAL_COLUMNS)
     raw = np.frombuffer(b"".join(bodies), dtype=np.uint8).reshape(g, n * _BYTES_PER_SAMPLE)
@@ -165,39 +191,61 @@ def _decode_bodies(n: int, seq_firsts: list[int], bodies: list[bytes]) -> FloatA
     delta ^= zigzag
     bits = np.cumsum(delta, axis=1, dtype=np.uint32, out=delta)
     codes = raw[:, p_end:].view(np.int8).reshape(g, len(CODE_COLUMNS), n)
-
-    out = np.empty((g, n, N_COLUMNS), dtype=np.float64)
-    out[:, :, 0] = np.asarray(seq_firsts, dtype=np.float64)[:, None] + np.arange(n)
-    out[:, :, T_COLUMN] = t_bits.view(np.float64)
-    physical = bits.view(np.float32)
-    for lo, hi, src in _PHYSICAL_RUNS:  # contiguous column runs: no fancy-index scatter
-        out[:, :, lo:hi] = physical[:, :, src : src + hi - lo]
-    out[:, :, CODE_COLUMNS] = codes.transpose(0, 2, 1)
-    return out
+    seq = np.asarray(seq_firsts, dtype=np.int64)[:, None] + np.arange(n, dtype=np.int64)
+    return DecodedColumns(
+        seq=seq.reshape(g * n),
+        t_s=t_bits.view(np.float64).reshape(g * n),
+        physical=bits.view(np.float32).reshape(g * n, k),
+        codes=np.ascontiguousarray(codes.transpose(0, 2, 1)).reshape(g * n, len(CODE_COLUMNS)),
+    )
 
 
-def decode_chunks(blobs: Sequence[bytes], inflate: InflateMap | None = None) -> FloatArray:
-    """Decode many blobs of :func:`encode_chunk` into one ``N × 23`` float64 array, rows in
-    the order given. Bodies of the same length are decoded together (the per-chunk numpy
-    overhead is most of a small chunk's cost); ``inflate`` maps :func:`_inflate` over the
-    blobs (e.g. a thread pool's ``map``: zlib releases the GIL).
+def decode_columns(blobs: Sequence[bytes], inflate: InflateMap | None = None) -> DecodedColumns:
+    """Decode many blobs of :func:`encode_chunk`, samples in the order given, as stored
+    (:class:`DecodedColumns`). Bodies of the same length are decoded together (the
+    per-chunk numpy overhead is most of a small chunk's cost); ``inflate`` maps the
+    inflation over the blobs (e.g. a thread pool's ``map``: zlib releases the GIL).
 
     Raises ``ValueError`` naming what is wrong for a blob that is not a version-1 chunk.
     """
     inflated = list((inflate or map)(_inflate, blobs))
-    counts = [n for n, _, _ in inflated]
-    offsets = np.concatenate(([0], np.cumsum(counts))).astype(int)
-    out = np.empty((int(offsets[-1]), N_COLUMNS), dtype=np.float64)
     by_n: dict[int, list[int]] = {}
-    for i, n in enumerate(counts):
+    for i, (n, _, _) in enumerate(inflated):
         by_n.setdefault(n, []).append(i)
+    if len(by_n) == 1:  # the common case: every chunk the same length, already in order
+        ((n, _),) = by_n.items()
+        return _decode_bodies(n, [f for _, f, _ in inflated], [b for _, _, b in inflated])
+    parts: dict[int, DecodedColumns] = {}
     for n, members in by_n.items():
         group = _decode_bodies(
             n, [inflated[i][1] for i in members], [inflated[i][2] for i in members]
         )
         for j, i in enumerate(members):
-            out[offsets[i] : offsets[i + 1]] = group[j]
-    return out
+            sl = slice(j * n, (j + 1) * n)
+            parts[i] = DecodedColumns(
+                group.seq[sl], group.t_s[sl], group.physical[sl], group.codes[sl]
+            )
+    ordered = [parts[i] for i in range(len(inflated))]
+    if not ordered:
+        k = len(PHYSICAL_COLUMNS)
+        return DecodedColumns(
+            np.empty(0, np.int64),
+            np.empty(0),
+            np.empty((0, k), np.float32),
+            np.empty((0, len(CODE_COLUMNS)), np.int8),
+        )
+    return DecodedColumns(
+        np.concatenate([p.seq for p in ordered]),
+        np.concatenate([p.t_s for p in ordered]),
+        np.concatenate([p.physical for p in ordered]),
+        np.concatenate([p.codes for p in ordered]),
+    )
+
+
+def decode_chunks(blobs: Sequence[bytes], inflate: InflateMap | None = None) -> FloatArray:
+    """Decode many blobs into one ``N × 23`` float64 array ``(seq, *TELEMETRY_FIELDS)``,
+    rows in the order given (see :func:`decode_columns`)."""
+    return decode_columns(blobs, inflate).rows()
 
 
 def decode_chunk(blob: bytes) -> FloatArray:

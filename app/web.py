@@ -25,6 +25,7 @@ from app.api.routes import (
     health,
     live,
     patients,
+    reports,
     riders,
     scenarios,
     sessions,
@@ -126,6 +127,7 @@ async def _start_viewer(services: Services) -> None:
         services.engine,
         port=settings.viewer_port,
         engine_rate_hz=settings.rate_hz,
+        shadows=settings.viewer_shadows,
     )
     await asyncio.to_thread(viewer.start)
     services.viewer = viewer
@@ -192,6 +194,7 @@ def create_app(settings: Settings | None = None, services: Services | None = Non
         scenarios,
         sessions,
         telemetry,
+        reports,
         control,
         health,
         live,

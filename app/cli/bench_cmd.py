@@ -68,6 +68,11 @@ def add_parser(sub: Any) -> None:
     t.add_argument("--repeat", type=int, default=3, help="CSV export runs, median (3)")
     t.add_argument("--json", action="store_true")
     t.set_defaults(func=run_telemetry)
+    r = bsub.add_parser("report", help="wall time to build a session's report (PDF, tables)")
+    r.add_argument("--minutes", type=float, default=60.0, help="session length (60)")
+    r.add_argument("--repeat", type=int, default=3, help="builds, median (3)")
+    r.add_argument("--json", action="store_true")
+    r.set_defaults(func=run_report)
     v = bsub.add_parser("viewer", help="3-D view: update rate per browser, loop jitter")
     v.add_argument("--clients", type=int, default=10, help="browsers through /viewer (10)")
     v.add_argument("--seconds", type=float, default=15.0, metavar="S", help="per phase (15)")
@@ -99,6 +104,12 @@ def run_viewer(args: argparse.Namespace) -> int:
 
 def run_platform(args: argparse.Namespace) -> int:
     from app.bench_platform import run
+
+    return run(args)
+
+
+def run_report(args: argparse.Namespace) -> int:
+    from app.bench_report import run
 
     return run(args)
 

@@ -20,11 +20,12 @@ from pydantic import ValidationError
 from sqlalchemy import Engine
 from sqlalchemy.engine import make_url
 from sqlalchemy.exc import ArgumentError, SQLAlchemyError
+from sqlalchemy.orm import Session
 
 from app.cli.errors import UsageError
 from app.cli.output import print_json, print_table
 from app.db import migrate
-from app.db.engine import make_engine
+from app.db.engine import make_engine, make_session_factory
 
 T = TypeVar("T")
 
@@ -83,6 +84,23 @@ def _missing_sqlite_file(url: str) -> Path | None:
         return None
     path = Path(parsed.database)
     return None if path.exists() else path
+
+
+@contextmanager
+def open_session_factory(url: str) -> Iterator[Callable[[], Session]]:
+    """A session factory on ``url``'s database, which must exist at the current schema."""
+    missing = _missing_sqlite_file(url)
+    if missing is not None:  # connecting would create an empty file
+        raise UsageError(f"no database at {missing}: {migrate.UPGRADE_HINT}")
+    engine = make_engine(url)
+    try:
+        try:
+            migrate.check_schema(engine)
+        except migrate.SchemaOutOfDate as exc:
+            raise UsageError(str(exc)) from None
+        yield make_session_factory(engine)
+    finally:
+        engine.dispose()
 
 
 @contextmanager

@@ -19,6 +19,7 @@ from app.cli import (
     db_cmd,
     emulator_cmd,
     engine_cmd,
+    report_cmd,
     reproduce_cmd,
     serve_cmd,
     simulate_cmd,
@@ -42,6 +43,7 @@ COMMANDS = (
     db_cmd,
     serve_cmd,
     user_cmd,
+    report_cmd,
 )
 
 

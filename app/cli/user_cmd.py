@@ -21,11 +21,9 @@ from pydantic import ValidationError
 from sqlalchemy import func, select
 from sqlalchemy.orm import Session
 
-from app.cli.db_cmd import _add_db_option, _database_errors, _missing_sqlite_file, _url
+from app.cli.db_cmd import _add_db_option, _database_errors, _url, open_session_factory
 from app.cli.errors import UsageError
 from app.cli.output import print_json, print_table
-from app.db.engine import make_engine, make_session_factory
-from app.db.migrate import UPGRADE_HINT, SchemaOutOfDate, check_schema
 from app.db.models import ROLES, User
 from app.schemas.user import UserCreate, UserPublic
 from app.security.passwords import MIN_PASSWORD_LENGTH, generate_password, hash_password
@@ -83,19 +81,8 @@ def _validated(args: argparse.Namespace, password: str) -> UserCreate:
 @contextmanager
 def _open_session(url: str) -> Iterator[Session]:
     """A session on ``url``'s database, which must be at the current schema."""
-    missing = _missing_sqlite_file(url)
-    if missing is not None:  # connecting would create an empty file
-        raise UsageError(f"no database at {missing}: {UPGRADE_HINT}")
-    engine = make_engine(url)
-    try:
-        try:
-            check_schema(engine)
-        except SchemaOutOfDate as exc:
-            raise UsageError(str(exc)) from None
-        with make_session_factory(engine)() as db:
-            yield db
-    finally:
-        engine.dispose()
+    with open_session_factory(url) as factory, factory() as db:
+        yield db
 
 
 def _operator() -> str:

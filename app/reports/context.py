@@ -4,14 +4,16 @@
 its events, and its telemetry (reduced to 200 Hz, :mod:`app.reports.load`), runs
 :func:`engine.analysis.analyse_session` on it, and returns a :class:`SessionReport`: plain
 values the PDF, CSV and JSON writers render without touching the database. Plot series are
-decimated to at most ``PLOT_POINTS`` points (the min and max of each bucket kept, so a
-peak never disappears from a plot).
+decimated to at most ``PLOT_POINTS`` points (per bucket the min and max of the speed,
+the rim powers and the motor torques kept, so none of their peaks disappears).
 """
 
 from __future__ import annotations
 
 import datetime as dt
 import importlib.metadata
+import itertools
+import time
 from collections.abc import Callable
 from dataclasses import dataclass, field
 
@@ -92,6 +94,8 @@ class ReportEvent:
     t_s: float | None
     kind: str
     message: str
+    goal: str | None = None
+    """The goal's name for a ``goal`` event."""
 
 
 @dataclass(frozen=True)
@@ -140,6 +144,12 @@ class SessionReport:
         return tuple(e for e in self.events if e.kind in ("fault", "estop"))
 
     @property
+    def goal_names_reached(self) -> tuple[str, ...]:
+        """The scenario's goals that were reached, in the scenario's order."""
+        reached = {e.goal for e in self.goals_reached}
+        return tuple(g[0] for g in self.scenario.goals if g[0] in reached)
+
+    @property
     def route_time_s(self) -> float | None:
         """Time from the first running sample to the scenario's last goal, if reached."""
         goals = self.scenario.goals
@@ -148,32 +158,33 @@ class SessionReport:
         last = goals[-1][0]
         first_run = self.metrics.segments[0].start_s if self.metrics.segments else None
         for e in self.goals_reached:
-            if e.message == f"goal {last!r} reached" and e.t_s is not None:
+            if e.goal == last and e.t_s is not None:
                 return e.t_s - (first_run or 0.0)
         return None
 
 
-def decimate(t: F64, columns: dict[str, F64], points: int = PLOT_POINTS) -> dict[str, F64]:
-    """Every column at ≤ ``points`` samples: per bucket the sample where the *speed* (the
-    first column given) is lowest and where it is highest, in time order, so that peaks
-    and stops survive the decimation; the other columns are taken at the same samples."""
+def decimate(
+    t: F64, columns: dict[str, F64], keys: tuple[str, ...], points: int = PLOT_POINTS
+) -> dict[str, F64]:
+    """Every column at ≤ ``points`` samples, so that no peak or dip of a ``keys`` column
+    disappears: the series is cut into buckets and each bucket keeps, in time order, the
+    samples where each key column is lowest and highest; the other columns are taken at
+    the same samples."""
     n = len(t)
     if n <= points:
         return {"t_s": t, **columns}
-    buckets = points // 2
+    buckets = max(1, points // (2 * len(keys)))
     edges = np.linspace(0, n, buckets + 1).astype(np.intp)
-    key = next(iter(columns.values()))
-    lo = np.minimum.reduceat(key, edges[:-1])
-    hi = np.maximum.reduceat(key, edges[:-1])
-    idx: list[int] = []
-    for b in range(buckets):
-        a, z = int(edges[b]), int(edges[b + 1])
-        seg = key[a:z]
-        i_lo = a + int(np.flatnonzero(seg == lo[b])[0])
-        i_hi = a + int(np.flatnonzero(seg == hi[b])[0])
-        idx.extend(sorted({i_lo, i_hi}))
-    keep = np.asarray(idx, dtype=np.intp)
-    return {"t_s": t[keep], **{k: v[keep] for k, v in columns.items()}}
+    keep = np.zeros(n, dtype=bool)
+    for name in keys:
+        values = columns[name]
+        for a, z in itertools.pairwise(edges.tolist()):
+            if z > a:
+                seg = values[a:z]
+                keep[a + int(np.argmin(seg))] = True
+                keep[a + int(np.argmax(seg))] = True
+    idx = np.flatnonzero(keep)
+    return {"t_s": t[idx], **{k: v[idx] for k, v in columns.items()}}
 
 
 def _signals(red: ReducedTelemetry, scenario: Scenario | None) -> SessionSignals:
@@ -220,6 +231,7 @@ def _series(red: ReducedTelemetry, sig: SessionSignals, params: PushParams) -> P
             "y_m": c["y_m"],
             "pitch_deg": np.degrees(c["pitch_rad"]),
         },
+        keys=("speed_mps", "power_left_w", "power_right_w", "motor_left_nm", "motor_right_nm"),
     )
     return PlotSeries(**cols)
 
@@ -236,9 +248,20 @@ def build_session_report(
     session_id: int,
     push_params: PushParams | None = None,
     segment_params: SegmentParams | None = None,
+    timings_s: dict[str, float] | None = None,
 ) -> SessionReport:
-    """The report of one session. Raises ``LookupError`` for an unknown session."""
+    """The report of one session. Raises ``LookupError`` for an unknown session.
+    ``timings_s``, if given, receives the wall time of each phase [s] (for the bench)."""
     pp = push_params or PushParams()
+    clock = time.perf_counter()
+
+    def lap(name: str) -> None:
+        nonlocal clock
+        now = time.perf_counter()
+        if timings_s is not None:
+            timings_s[name] = now - clock
+        clock = now
+
     with session_factory() as db:
         row = db.get(TrainingSession, session_id)
         if row is None:
@@ -273,16 +296,26 @@ def build_session_report(
             else (),
         )
         events = tuple(
-            ReportEvent(e.at, e.t_s, e.kind, e.message)
+            ReportEvent(
+                e.at,
+                e.t_s,
+                e.kind,
+                e.message,
+                str(e.data["goal"]) if isinstance(e.data, dict) and "goal" in e.data else None,
+            )
             for e in db.scalars(
                 select(SessionEvent)
                 .where(SessionEvent.session_id == session_id)
                 .order_by(SessionEvent.id)
             )
         )
+    lap("read_session_s")
     red = load_reduced(session_factory, session_id)
+    lap("read_telemetry_s")
     sig = _signals(red, scenario)
     metrics = run_analysis(sig, pp, segment_params)
+    series = _series(red, sig, pp)
+    lap("analyse_s")
     return SessionReport(
         session=info,
         patient=patient,
@@ -290,7 +323,7 @@ def build_session_report(
         scenario=scenario_info,
         metrics=metrics,
         events=events,
-        series=_series(red, sig, pp),
+        series=series,
         terrain_scenario=scenario,
         source_rate_hz=red.source_rate_hz,
         source_samples=red.source_samples,

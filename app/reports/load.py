@@ -24,7 +24,7 @@ from sqlalchemy import Select, select
 from sqlalchemy.orm import Session
 
 from app.db.models import TelemetryChunk, TrainingSession
-from app.telemetry_codec import COLUMNS, decode_chunks
+from app.telemetry_codec import COLUMNS, PHYSICAL_COLUMNS, DecodedColumns, decode_columns
 
 F64 = NDArray[np.float64]
 REPORT_RATE_HZ = 200.0
@@ -65,9 +65,10 @@ class ReducedTelemetry:
         return len(self.columns["t_s"])
 
 
-_COL = {name: i for i, name in enumerate(COLUMNS)}
-_PHYSICAL_IDX = [_COL[name] for name in PHYSICAL]
-_STATE, _FAULT, _SEQ = _COL["state"], _COL["fault"], _COL["seq"]
+_PHYS_NAMES = tuple(COLUMNS[i] for i in PHYSICAL_COLUMNS)
+_KEEP = [_PHYS_NAMES.index(name) for name in PHYSICAL if name != "t_s"]
+"""Where each of PHYSICAL's fields but ``t_s`` sits in the decoded float32 block."""
+_STATE, _FAULT = 0, 1  # columns of DecodedColumns.codes
 DECODE_THREADS = 2
 
 
@@ -83,19 +84,25 @@ class _BlockSums:
     fault: F64
 
     @staticmethod
-    def of(rows: F64, seq0: float, factor: int) -> _BlockSums:
-        ids = (rows[:, _SEQ] - seq0) // factor
-        return _BlockSums.group(
-            ids,
-            rows[:, _PHYSICAL_IDX],
-            np.ones(len(rows)),
-            (rows[:, _STATE] == RUNNING).astype(np.float64),
-            rows[:, _FAULT],
+    def of(cols: DecodedColumns, seq0: int, factor: int) -> _BlockSums:
+        ids = ((cols.seq - seq0) // factor).astype(np.float64)
+        starts = _group_starts(ids)
+        sums = np.empty((len(starts), len(PHYSICAL)))
+        sums[:, 0] = np.add.reduceat(cols.t_s, starts)
+        # float32 as stored, summed in float64: no widened copy of the whole page first.
+        sums[:, 1:] = np.add.reduceat(cols.physical[:, _KEEP], starts, axis=0, dtype=np.float64)
+        state = cols.codes[:, _STATE]
+        return _BlockSums(
+            ids[starts],
+            sums,
+            np.diff(np.append(starts, len(ids))).astype(np.float64),
+            np.add.reduceat((state == RUNNING).astype(np.float64), starts),
+            np.maximum.reduceat(cols.codes[:, _FAULT], starts).astype(np.float64),
         )
 
     @staticmethod
     def group(ids: F64, sums: F64, count: F64, running: F64, fault: F64) -> _BlockSums:
-        starts = np.flatnonzero(np.concatenate(([True], np.diff(ids) != 0)))
+        starts = _group_starts(ids)
         return _BlockSums(
             ids[starts],
             np.add.reduceat(sums, starts, axis=0),
@@ -106,17 +113,23 @@ class _BlockSums:
 
     @staticmethod
     def merge(parts: list[_BlockSums]) -> _BlockSums:
-        """Join pages in order; a block split across two pages is summed back together."""
-        return _BlockSums.group(
-            *(np.concatenate([getattr(p, f) for p in parts]) for f in _BLOCK_FIELDS)
-        )
+        """Join pages in order; a block split across two pages is summed back together
+        (only there can an id repeat, so the common case is a plain concatenation)."""
+        joined = [np.concatenate([getattr(p, f) for p in parts]) for f in _BLOCK_FIELDS]
+        if not np.any(np.diff(joined[0]) == 0):
+            return _BlockSums(*joined)
+        return _BlockSums.group(*joined)
 
 
 _BLOCK_FIELDS = ("ids", "sums", "count", "running", "fault")
 
 
-def _rate_of(rows: F64) -> float:
-    steps = np.diff(rows[:, _COL["t_s"]])
+def _group_starts(ids: F64) -> NDArray[np.intp]:
+    return np.flatnonzero(np.concatenate(([True], np.diff(ids) != 0)))
+
+
+def _rate_of(cols: DecodedColumns) -> float:
+    steps = np.diff(cols.t_s)
     steps = steps[steps > 0]
     if not len(steps):
         return 1000.0  # one sample: the loop's default rate
@@ -158,10 +171,10 @@ def load_reduced(
     if t0 is None or head is None:
         empty = {name: np.empty(0) for name in names}
         return ReducedTelemetry(rate_hz, 1000.0, 0, empty)
-    first_rows = decode_chunks([head])
-    source_rate_hz = _rate_of(first_rows)
+    first = decode_columns([head])
+    source_rate_hz = _rate_of(first)
     factor = max(1, round(source_rate_hz / rate_hz))
-    seq0 = float(first_rows[0, _SEQ])
+    seq0 = int(first.seq[0])
     pages = [
         (firsts[i], firsts[min(i + PAGE_CHUNKS, len(firsts)) - 1])
         for i in range(0, len(firsts), PAGE_CHUNKS)
@@ -170,8 +183,8 @@ def load_reduced(
     def page(bounds: tuple[int, int]) -> tuple[int, _BlockSums]:
         with session_factory() as db:
             blobs = db.scalars(_page_query(session_id, *bounds)).all()
-        rows = decode_chunks(blobs)
-        return len(rows), _BlockSums.of(rows, seq0, factor)
+        cols = decode_columns(blobs)
+        return len(cols), _BlockSums.of(cols, seq0, factor)
 
     with ThreadPoolExecutor(DECODE_THREADS, thread_name_prefix="report-decode") as pool:
         done = list(pool.map(page, pages))

@@ -357,8 +357,7 @@ def _header(report: SessionReport, width: float) -> list[Flowable]:
 
 def _goals_reached(report: SessionReport) -> str:
     names = [g[0] for g in report.scenario.goals]
-    messages = {e.message for e in report.goals_reached}
-    reached = [n for n in names if f"goal {n!r} reached" in messages]
+    reached = list(report.goal_names_reached)
     if not names:
         return "no goals"
     return f"{len(reached)} of {len(names)}" + (f" ({', '.join(reached)})" if reached else "")

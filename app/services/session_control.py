@@ -19,6 +19,7 @@ import json
 import logging
 import os
 import tempfile
+from concurrent.futures import ThreadPoolExecutor
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
@@ -27,6 +28,7 @@ from sqlalchemy import select
 from sqlalchemy.orm import Session
 
 from app.db.models import SessionEvent, TrainingSession, User, utcnow
+from app.reports.trends import session_headline
 from app.schemas.patient import DEFAULT_YAW_INERTIA_PER_KG
 from app.services.audit import audit
 from app.services.scenarios import engine_reference
@@ -74,6 +76,9 @@ class SessionController:
         """Session files for the engine's ``load`` (its path must fit a 96-byte slot)."""
         self._watchers: dict[int, asyncio.Task[None]] = {}
         self._lock = asyncio.Lock()
+        self._analysis = ThreadPoolExecutor(1, thread_name_prefix="session-analysis")
+        """Analyses each ended session once, in the background, so that a patient's trend
+        reads cached figures instead of decoding every session on its first request."""
 
     # -- helpers -----------------------------------------------------------------------
     @property
@@ -280,7 +285,15 @@ class SessionController:
             audit(db, user, f"session.{outcome}", "session", row.id, request=request)
         self._event(db, row, "state", f"{outcome}: {why}")
         db.commit()
+        if row.samples:
+            self._analysis.submit(self._analyse, row.id, outcome)
         return str(state)
+
+    def _analyse(self, session_id: int, state: str) -> None:
+        try:
+            session_headline(self.services.session_factory, session_id, state)
+        except Exception:  # a report request will compute it (and show the error) later
+            log.exception("session %s: background analysis failed", session_id)
 
     async def estop(self, db: Session, user: User, request: Any) -> str:
         engine = self.engine
@@ -339,6 +352,7 @@ class SessionController:
                 row.ended_at = dt.datetime.now(dt.UTC)
                 self._event(db, row, "state", "interrupted: the server stopped")
                 db.commit()
+        self._analysis.shutdown(wait=True, cancel_futures=True)
         with contextlib.suppress(OSError):
             for p in self._handoff.iterdir():
                 p.unlink()

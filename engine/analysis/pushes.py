@@ -10,9 +10,11 @@ on the same side, the **cycle** from start to start. Sums are the rectangle rule
 samples (each sample stands for one period ``1 / rate_hz``), so a reader can check them.
 
 Per push: push, recovery and cycle time [s]; peak and mean force [N] and power [W] over the
-push; work [J] (∫P dt over the push); negative work [J] (∫min(P, 0) dt over the whole cycle:
-the hands braking the rim, ≤ 0); smoothness = mean force / peak force over the push (1 for
-a flat force, 2/π ≈ 0.64 for a half-sine; lower is a spikier, harder push).
+push; work [J] (∫P dt over the push); negative work [J] (∫min(P, 0) dt over the whole
+cycle: the hands braking the rim, ≤ 0; ``None`` for a side's last push, whose cycle never
+closes — the session total is in the side's summary); smoothness = mean force / peak
+force over the push (1 for a flat force, 2/π ≈ 0.64 for a half-sine; lower is a spikier,
+harder push).
 """
 
 from __future__ import annotations
@@ -64,8 +66,9 @@ class PushParams:
 
 @dataclass(frozen=True)
 class Push:
-    """One push on one side; times are session-relative [s]. ``recovery_time_s`` and
-    ``cycle_time_s`` are ``None`` for a side's last push (no next push to end the cycle)."""
+    """One push on one side; times are session-relative [s]. ``recovery_time_s``,
+    ``cycle_time_s`` and ``negative_work_j`` are ``None`` for a side's last push (no next
+    push to end the cycle)."""
 
     side: str
     number: int
@@ -79,7 +82,7 @@ class Push:
     peak_power_w: float
     mean_power_w: float
     work_j: float
-    negative_work_j: float
+    negative_work_j: float | None
     smoothness: float
 
 
@@ -144,7 +147,6 @@ def find_pushes(
         p = power[a:b]
         peak_f = float(f.max())
         mean_f = float(f.mean())
-        cycle_end = nxt if nxt is not None else n
         out.append(
             Push(
                 side=side,
@@ -159,7 +161,7 @@ def find_pushes(
                 peak_power_w=float(p.max()),
                 mean_power_w=float(p.mean()),
                 work_j=float(p.sum()) * dt,
-                negative_work_j=float(neg_cum[cycle_end] - neg_cum[a]) * dt,
+                negative_work_j=None if nxt is None else float(neg_cum[nxt] - neg_cum[a]) * dt,
                 smoothness=mean_f / peak_f if peak_f > 0.0 else 0.0,
             )
         )

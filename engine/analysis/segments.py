@@ -5,8 +5,10 @@ when the grade along the heading is beyond ``±level_band_pct``, else ``cross-sl
 the slope across it is beyond that band, else ``level``; and by the surface name. Runs of
 one class are the segments; a run shorter than ``min_segment_s`` (a smoothed boundary
 between two stretches, a brief wobble of the heading) joins the segment before it (the
-first such run, the one after). Time counts running samples only, so a pause inside a
-stretch does not lengthen it. Effort per side is the positive rim work ∫max(P, 0) dt [J].
+first such run, the one after), and each segment is then classed again by its own mean
+grade and cross-slope and most common surface, so its label never contradicts its means.
+Time counts running samples only, so a pause inside a stretch does not lengthen it.
+Effort per side is the positive rim work ∫max(P, 0) dt [J].
 """
 
 from __future__ import annotations
@@ -77,11 +79,17 @@ class SegmentInputs:
     power_right_w: F64
 
 
+def _slope_codes(grade_pct: F64, cross_pct: F64, band: float) -> npt.NDArray[np.int_]:
+    """Index into :data:`SLOPE_CLASSES` per sample."""
+    slope = np.zeros(len(grade_pct), dtype=np.int_)
+    slope[np.abs(cross_pct) > band] = 3
+    slope[grade_pct > band] = 1
+    slope[grade_pct < -band] = 2
+    return slope
+
+
 def _classes(inp: SegmentInputs, band: float) -> npt.NDArray[np.int_]:
-    slope = np.zeros(len(inp.t_s), dtype=np.int_)
-    slope[np.abs(inp.cross_slope_pct) > band] = 3
-    slope[inp.grade_pct > band] = 1
-    slope[inp.grade_pct < -band] = 2
+    slope = _slope_codes(inp.grade_pct, inp.cross_slope_pct, band)
     return slope * max(1, len(inp.surface_names)) + inp.surface
 
 
@@ -111,6 +119,35 @@ def _merged_runs(label: npt.NDArray[np.int_], min_samples: float) -> list[list[i
     return out
 
 
+def _relabelled(
+    runs: list[list[int]],
+    inp: SegmentInputs,
+    idx: npt.NDArray[np.intp],
+    params: SegmentParams,
+    n_surf: int,
+) -> list[list[int]]:
+    """Each merged run classed again by its own mean grade and cross-slope and its most
+    common surface (a run that swallowed short ones is described by what it holds), and
+    neighbours that now agree fused."""
+    out: list[list[int]] = []
+    for a, b, _ in runs:
+        rows = idx[a:b]
+        slope = _slope_codes(
+            np.array([inp.grade_pct[rows].mean()]),
+            np.array([inp.cross_slope_pct[rows].mean()]),
+            params.level_band_pct,
+        )[0]
+        surface = int(np.argmax(np.bincount(inp.surface[rows], minlength=n_surf)))
+        code = int(slope) * n_surf + surface
+        if out and out[-1][2] == code:
+            out[-1][1] = b
+        else:
+            out.append([a, b, code])
+    if len(out) < len(runs):  # fused neighbours: their means changed, class them again
+        return _relabelled(out, inp, idx, params, n_surf)
+    return out
+
+
 def route_segments(
     inp: SegmentInputs, rate_hz: float, pushes: tuple[Push, ...], params: SegmentParams
 ) -> tuple[RouteSegment, ...]:
@@ -126,7 +163,9 @@ def route_segments(
     pos_l = np.maximum(inp.power_left_w[idx], 0.0)
     pos_r = np.maximum(inp.power_right_w[idx], 0.0)
     out: list[RouteSegment] = []
-    runs = _merged_runs(label, params.min_segment_s * rate_hz - 1e-9)
+    runs = _relabelled(
+        _merged_runs(label, params.min_segment_s * rate_hz - 1e-9), inp, idx, params, n_surf
+    )
     for k, (a, b, code) in enumerate(runs):
         start_s, last_s = float(t[a]), float(t[b - 1])
         end_s = last_s + dt

@@ -2,9 +2,11 @@
 distance and speed, route segments, and the rendering-fidelity estimate.
 
 Only running samples count (``running``): homing, pauses and a fault's braking are not
-propulsion. Distance is the virtual chair's path length in the route (x, y); speed is the
-virtual chair's, ``(v_L + v_R) / 2`` of the rendered wheel speeds, low-passed at the
-push parameters' speed cut-off; the mean speed is distance over running time.
+propulsion. Speed is the virtual chair's centre speed, ``(v_L + v_R) / 2`` of the rendered
+wheel speeds; distance is its magnitude integrated over running time (not the length of
+the x, y path, which a reset of the pose would lengthen), the mean speed is distance over
+running time, the peak speed the largest magnitude after low-passing at the push
+parameters' speed cut-off.
 The **fidelity estimate** is what the session itself can tell about the rendering: the RMS
 of measured roller speed minus the virtual wheel speed it should follow, both sides pooled,
 over the mean virtual wheel speed [%] (the issue-2 benchmark measures the same against a
@@ -172,11 +174,13 @@ def analyse_session(
     by_side = {s: list(find_pushes(t, rims[s], rate, pp, s, active)) for s in rims}
     pushes = tuple(sorted(by_side["left"] + by_side["right"], key=lambda p: p.start_s))
     running_s = float(active.sum()) * dt
-    step = np.hypot(np.diff(sig.x_m, prepend=sig.x_m[:1]), np.diff(sig.y_m, prepend=sig.y_m[:1]))
-    step_active = np.where(active, step, 0.0)
+    # Distance is the virtual chair's centre speed integrated, not the path's length: a
+    # reset of the pose (a new scenario, a rider put back at the start) is not travel.
+    centre_raw = (sig.target_left_mps + sig.target_right_mps) / 2.0
+    step_active = np.where(active, np.abs(centre_raw) * dt, 0.0)
     distance = float(step_active.sum())
     centre = lowpass(
-        (sig.target_left_mps + sig.target_right_mps) / 2.0,
+        centre_raw,
         rate,
         pp.speed_cutoff_hz,
         contiguous_runs(t, rate),

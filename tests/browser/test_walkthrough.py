@@ -248,6 +248,19 @@ def test_clinician_walks_a_session_from_sign_in_to_history(
         session = live_server.http.get(f"/api/sessions/{sid}").json()
         assert len(lines) - 1 == session["samples"], (len(lines) - 1, session["samples"])
 
+    with tab.step("report"):
+        pdf_href = page.get_by_test_id(f"history-report-{sid}").get_attribute("href")
+        assert pdf_href == f"/api/sessions/{sid}/report.pdf", pdf_href
+        pdf = page.request.get(live_server.base_url + pdf_href)
+        assert pdf.status == 200 and pdf.body().startswith(b"%PDF-"), pdf.status
+        pushes_href = page.get_by_test_id(f"history-pushes-{sid}").get_attribute("href")
+        pushes = page.request.get(live_server.base_url + pushes_href)
+        header = pushes.text().splitlines()[0].split(",")
+        assert header[:3] == ["side", "number", "start_s"], header
+        # The virtual rider pushed: the trend has this session as a point.
+        trends = page.get_by_test_id("history-trends-table")
+        expect(trends).to_contain_text(f"#{sid}", timeout=30_000)
+
     tab.assert_no_page_errors()
     for fault in engine.own_faults:
         warnings.warn(f"the loop faulted by itself (cleared, walk went on): {fault}", stacklevel=1)

@@ -51,7 +51,7 @@ def test_half_sine_pushes_counted_timed_and_integrated_exactly() -> None:
         assert p.negative_work_j == pytest.approx(-2.0, abs=1e-9)  # 20 N · 1 m/s · 0.1 s
     last = pushes[-1]
     assert last.cycle_time_s is None and last.recovery_time_s is None
-    assert last.negative_work_j == pytest.approx(-2.0, abs=1e-9)  # braking before the end
+    assert last.negative_work_j is None  # its cycle never closes
     assert [p.number for p in pushes] == list(range(1, 11))
 
 

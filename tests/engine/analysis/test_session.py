@@ -53,7 +53,7 @@ def test_counts_frequency_distance_speed_and_symmetry() -> None:
     assert m.running_s == pytest.approx(30.0)
     assert m.left.push_frequency_per_min == pytest.approx(36.0)  # 18 in half a minute
     assert m.left.mean_cycle_time_s == pytest.approx(1.5, abs=1e-9)
-    assert m.distance_m == pytest.approx(30.0 - 0.001)  # x = t: 29.999 m between samples
+    assert m.distance_m == pytest.approx(30.0)  # 1 m/s × 30 000 samples of 1 ms
     assert m.mean_speed_mps == pytest.approx(1.0, abs=1e-4)
     assert m.peak_speed_mps == pytest.approx(1.0)
     assert m.symmetry.push_count_pct == pytest.approx(100 * 6 / 15)  # (18-12)/15 = 40 %
