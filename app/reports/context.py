@@ -27,7 +27,8 @@ from app.reports.load import ReducedTelemetry, load_reduced
 from app.services.scenarios import built
 from engine.analysis import PushParams, SegmentParams, SessionMetrics, SessionSignals
 from engine.analysis import analyse_session as run_analysis
-from engine.analysis.pushes import rim_power
+from engine.analysis.pushes import RimSignals
+from engine.analysis.session import rim_signals
 from engine.scenario import Scenario
 
 F64 = NDArray[np.float64]
@@ -213,10 +214,8 @@ def _signals(red: ReducedTelemetry, scenario: Scenario | None) -> SessionSignals
     )
 
 
-def _series(red: ReducedTelemetry, sig: SessionSignals, params: PushParams) -> PlotSeries:
+def _series(red: ReducedTelemetry, sig: SessionSignals, rims: dict[str, RimSignals]) -> PlotSeries:
     c = red.columns
-    sides = ((sig.force_left_n, sig.speed_left_mps), (sig.force_right_n, sig.speed_right_mps))
-    rims = [rim_power(sig.t_s, f, v, sig.rate_hz, params) for f, v in sides]
     cols = decimate(
         sig.t_s,
         {
@@ -225,8 +224,8 @@ def _series(red: ReducedTelemetry, sig: SessionSignals, params: PushParams) -> P
             "speed_right_mps": sig.speed_right_mps,
             "motor_left_nm": c["motor_left_nm"],
             "motor_right_nm": c["motor_right_nm"],
-            "power_left_w": rims[0].power_w,
-            "power_right_w": rims[1].power_w,
+            "power_left_w": rims["left"].power_w,
+            "power_right_w": rims["right"].power_w,
             "x_m": c["x_m"],
             "y_m": c["y_m"],
             "pitch_deg": np.degrees(c["pitch_rad"]),
@@ -313,8 +312,9 @@ def build_session_report(
     red = load_reduced(session_factory, session_id)
     lap("read_telemetry_s")
     sig = _signals(red, scenario)
-    metrics = run_analysis(sig, pp, segment_params)
-    series = _series(red, sig, pp)
+    rims = rim_signals(sig, pp)
+    metrics = run_analysis(sig, pp, segment_params, rims)
+    series = _series(red, sig, rims)
     lap("analyse_s")
     return SessionReport(
         session=info,

@@ -74,8 +74,9 @@ DECODE_THREADS = 2
 
 @dataclass(frozen=True)
 class _BlockSums:
-    """Per block: its id, the sums of the physical fields, the sample count, the running
-    sample count and the worst fault code; blocks in ascending id order."""
+    """Per block: its id, the sums of the physical fields (field-major, ``k × blocks``: each
+    field's row becomes its column without a copy), the sample count, the running sample
+    count and the worst fault code; blocks in ascending id order."""
 
     ids: F64
     sums: F64
@@ -87,10 +88,10 @@ class _BlockSums:
     def of(cols: DecodedColumns, seq0: int, factor: int) -> _BlockSums:
         ids = ((cols.seq - seq0) // factor).astype(np.float64)
         starts = _group_starts(ids)
-        sums = np.empty((len(starts), len(PHYSICAL)))
-        sums[:, 0] = np.add.reduceat(cols.t_s, starts)
+        sums = np.empty((len(PHYSICAL), len(starts)))
+        sums[0] = np.add.reduceat(cols.t_s, starts)
         # float32 as stored, summed in float64: no widened copy of the whole page first.
-        sums[:, 1:] = np.add.reduceat(cols.physical[:, _KEEP], starts, axis=0, dtype=np.float64)
+        sums[1:] = np.add.reduceat(cols.physical[:, _KEEP], starts, axis=0, dtype=np.float64).T
         state = cols.codes[:, _STATE]
         return _BlockSums(
             ids[starts],
@@ -105,7 +106,7 @@ class _BlockSums:
         starts = _group_starts(ids)
         return _BlockSums(
             ids[starts],
-            np.add.reduceat(sums, starts, axis=0),
+            np.add.reduceat(sums, starts, axis=1),
             np.add.reduceat(count, starts),
             np.add.reduceat(running, starts),
             np.maximum.reduceat(fault, starts),
@@ -115,7 +116,7 @@ class _BlockSums:
     def merge(parts: list[_BlockSums]) -> _BlockSums:
         """Join pages in order; a block split across two pages is summed back together
         (only there can an id repeat, so the common case is a plain concatenation)."""
-        joined = [np.concatenate([getattr(p, f) for p in parts]) for f in _BLOCK_FIELDS]
+        joined = [np.concatenate([getattr(p, f) for p in parts], axis=-1) for f in _BLOCK_FIELDS]
         if not np.any(np.diff(joined[0]) == 0):
             return _BlockSums(*joined)
         return _BlockSums.group(*joined)
@@ -189,9 +190,12 @@ def load_reduced(
     with ThreadPoolExecutor(DECODE_THREADS, thread_name_prefix="report-decode") as pool:
         done = list(pool.map(page, pages))
     blocks = _BlockSums.merge([b for _, b in done])
-    table = blocks.sums / blocks.count[:, None]
-    columns = {name: np.ascontiguousarray(table[:, i]) for i, name in enumerate(PHYSICAL)}
-    columns["t_s"] = columns["t_s"] - t0
+    # In place, and each field a row of the one array: fresh large arrays cost more in page
+    # faults on this kind of machine (~2 ms a MB) than the arithmetic.
+    means = blocks.sums
+    means /= blocks.count
+    columns = {name: means[i] for i, name in enumerate(PHYSICAL)}
+    columns["t_s"] -= t0
     columns["running"] = (blocks.running == blocks.count).astype(np.float64)
     columns["fault"] = blocks.fault
     return ReducedTelemetry(

@@ -148,6 +148,11 @@ def _relabelled(
     return out
 
 
+def _count_in(sorted_s: F64, lo: float, hi: float) -> int:
+    """How many of the sorted times fall in ``[lo, hi)``."""
+    return int(np.searchsorted(sorted_s, hi, "left") - np.searchsorted(sorted_s, lo, "left"))
+
+
 def route_segments(
     inp: SegmentInputs, rate_hz: float, pushes: tuple[Push, ...], params: SegmentParams
 ) -> tuple[RouteSegment, ...]:
@@ -162,6 +167,10 @@ def route_segments(
     step = inp.step_m[idx]
     pos_l = np.maximum(inp.power_left_w[idx], 0.0)
     pos_r = np.maximum(inp.power_right_w[idx], 0.0)
+    starts = {
+        side: np.sort(np.array([p.start_s for p in pushes if p.side == side], dtype=np.float64))
+        for side in ("left", "right")
+    }
     out: list[RouteSegment] = []
     runs = _relabelled(
         _merged_runs(label, params.min_segment_s * rate_hz - 1e-9), inp, idx, params, n_surf
@@ -171,9 +180,6 @@ def route_segments(
         end_s = last_s + dt
         duration = (b - a) * dt
         distance = float(step[a:b].sum())
-
-        def pushes_in(side: str, lo: float = start_s, hi: float = end_s) -> int:
-            return sum(1 for p in pushes if p.side == side and lo <= p.start_s < hi)
 
         surface = inp.surface_names[code % n_surf] if inp.surface_names else "unknown"
         out.append(
@@ -190,8 +196,8 @@ def route_segments(
                 mean_speed_mps=distance / duration if duration > 0 else 0.0,
                 work_left_j=float(pos_l[a:b].sum()) * dt,
                 work_right_j=float(pos_r[a:b].sum()) * dt,
-                pushes_left=pushes_in("left"),
-                pushes_right=pushes_in("right"),
+                pushes_left=_count_in(starts["left"], start_s, end_s),
+                pushes_right=_count_in(starts["right"], start_s, end_s),
             )
         )
     return tuple(out)

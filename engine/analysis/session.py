@@ -18,7 +18,7 @@ symmetric, positive means the left side did more; ``None`` when both sides are z
 from __future__ import annotations
 
 import math
-from dataclasses import asdict, dataclass, field
+from dataclasses import asdict, dataclass, field, fields, is_dataclass
 from typing import Any
 
 import numpy as np
@@ -113,9 +113,19 @@ class SessionMetrics:
     segment_params: SegmentParams = field(default_factory=SegmentParams)
 
     def summary(self) -> dict[str, Any]:
-        """JSON-ready figures without the per-push table (that is :attr:`pushes`)."""
-        out = asdict(self)
-        del out["pushes"]
+        """JSON-ready figures without the per-push table (that is :attr:`pushes`; leaving it
+        out of the conversion, not deleting it after, spares converting thousands)."""
+        out: dict[str, Any] = {}
+        for f in fields(self):
+            value = getattr(self, f.name)
+            if f.name == "pushes":
+                continue
+            if f.name == "segments":
+                out[f.name] = [asdict(s) for s in value]
+            elif is_dataclass(value) and not isinstance(value, type):
+                out[f.name] = asdict(value)
+            else:
+                out[f.name] = value
         return out
 
 
@@ -157,20 +167,28 @@ def symmetry_index(left: float | None, right: float | None) -> float | None:
     return 100.0 * (left - right) / ((left + right) / 2.0)
 
 
+def rim_signals(sig: SessionSignals, params: PushParams) -> dict[str, RimSignals]:
+    """Both sides' filtered force, speed and rim power, keyed ``left`` and ``right``."""
+    rate, t = sig.rate_hz, sig.t_s
+    return {
+        "left": rim_power(t, sig.force_left_n, sig.speed_left_mps, rate, params),
+        "right": rim_power(t, sig.force_right_n, sig.speed_right_mps, rate, params),
+    }
+
+
 def analyse_session(
     sig: SessionSignals,
     push_params: PushParams | None = None,
     segment_params: SegmentParams | None = None,
+    rims: dict[str, RimSignals] | None = None,
 ) -> SessionMetrics:
-    """All figures of one session (see the module docstring for their definitions)."""
+    """All figures of one session (see the module docstring for their definitions).
+    ``rims``: :func:`rim_signals` of ``sig`` with ``push_params``, if already computed."""
     pp = push_params or PushParams()
     sp = segment_params or SegmentParams()
     rate, t, active = sig.rate_hz, sig.t_s, np.asarray(sig.running, dtype=bool)
     dt = 1.0 / rate
-    rims = {
-        "left": rim_power(t, sig.force_left_n, sig.speed_left_mps, rate, pp),
-        "right": rim_power(t, sig.force_right_n, sig.speed_right_mps, rate, pp),
-    }
+    rims = rims if rims is not None else rim_signals(sig, pp)
     by_side = {s: list(find_pushes(t, rims[s], rate, pp, s, active)) for s in rims}
     pushes = tuple(sorted(by_side["left"] + by_side["right"], key=lambda p: p.start_s))
     running_s = float(active.sum()) * dt
