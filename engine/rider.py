@@ -46,7 +46,7 @@ __all__ = [
 PERCEPTION_PERIOD_S = 0.01  # route, heading error and braking decisions refresh at 100 Hz
 DESCENT_PITCH_SIN = -0.01  # sin(pitch) below which the rider feels a descent
 END_RADIUS_M = 1.0  # the route is done within this distance of its last point
-STEER_DRAG_THRESHOLD_RAD = 0.2  # coasting heading error that makes the rider drag one rim
+STEER_DRAG_THRESHOLD_RAD = 0.2  # heading error that makes the rider drag the inner rim
 TRIM_LEARN_MAX_RAD = 0.2  # the trim learns only while tracking, not through corners
 TRIM_MAX = 0.5  # largest learned torque split
 STOP_GAIN_NM_PER_MPS = 10.0  # stopping friction per m/s of wheel speed (capped by the profile)
@@ -435,7 +435,7 @@ class VirtualRider:
             )
         self._split = _clip(gain * err_ahead + self._trim, -1.0, 1.0)
         excess = abs(err_ahead) - STEER_DRAG_THRESHOLD_RAD
-        if coasting and excess > 0.0:
+        if excess > 0.0:
             drag = p.steer_drag_nm_per_rad * excess
             if err_ahead > 0.0:
                 self._drag_left_nm = drag  # hold the left rim to turn left

@@ -94,7 +94,7 @@ class RiderProfile:
         4.0, "s", 0.5, 100.0, "integral time of the learned split that cancels a steady pull"
     )
     steer_drag_nm_per_rad: float = _p(
-        10.0, "N·m/rad", 0.0, 60.0, "one-sided rim drag when coasting, per rad of error over 0.2"
+        10.0, "N·m/rad", 0.0, 60.0, "one-sided drag on the inner rim, per rad of error over 0.2"
     )
     lookahead_m: float = _p(1.5, "m", 0.3, 10.0, "pure-pursuit lookahead distance along the route")
     jitter_frac: float = _p(

@@ -174,6 +174,22 @@ def test_route_to_the_left_pushes_right_harder(route_y_m: float, left_is_weaker:
     assert left >= 0.0 and right >= 0.0
 
 
+def test_a_sharp_turn_drags_the_inner_rim_even_while_pushing() -> None:
+    # Heading east at 0.8 m/s, below its 1.1 m/s target (so pushing), the route turns
+    # north: the rider holds the left rim (a negative torque) as well as pushing the right.
+    # A push alone at cruise effort cannot turn a 90 kg chair through a 3 m corner.
+    profile = dataclasses.replace(load_rider("steady"), jitter_frac=0.0)
+    rider = VirtualRider(profile, [(0.0, 0.0), (1.0, 0.0), (1.0, 10.0)], seed=0)
+    lefts, rights = [], []
+    for i in range(600):
+        left, right = rider.torque_nm(i * DT_S, 1.0, 0.0, 0.0, 0.8, 0.8, 0.0)
+        lefts.append(left)
+        rights.append(right)
+    assert min(lefts) < -1.0  # dragging the inner (left) rim
+    assert max(rights) > 5.0  # and pushing the outer one
+    assert max(lefts) <= 0.0
+
+
 def test_asymmetric_rider_on_route_pushes_its_raw_asymmetry() -> None:
     # on the route and on heading, nothing learned yet: right/left = 1 − 0.25 exactly
     profile = dataclasses.replace(load_rider("asymmetric"), jitter_frac=0.0, target_speed_mps=3.0)
