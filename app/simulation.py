@@ -13,7 +13,7 @@ from collections.abc import Callable
 from dataclasses import asdict, dataclass
 from typing import Any
 
-from drivers.sim import SimRigConfig, SimRigDriver
+from drivers.sim import SimActuatorConfig, SimRigConfig, SimRigDriver
 from engine.calibration import CalibrationResult, run_calibration
 from engine.chair import ChairState
 from engine.haptics import HapticRenderer
@@ -24,8 +24,10 @@ from engine.rider_profile import RiderProfile, profile_to_dict
 from engine.scenario import Scenario
 
 
-def sim_rig_config(params: SimParams, seed: int) -> SimRigConfig:
-    """The sim rig built to the engine's nominal drawings; its plant perturbs them."""
+def sim_rig_config(params: SimParams, seed: int, platform: bool = True) -> SimRigConfig:
+    """The sim rig built to the engine's nominal drawings; its plant perturbs them.
+    ``platform=False``: a roller rig without the motion platform's actuators (the headless
+    rendered loop never commands them, and sensing two idle drives costs ~1.5 µs a tick)."""
     rig = params.rig
     chair = params.chair
     return SimRigConfig(
@@ -41,6 +43,7 @@ def sim_rig_config(params: SimParams, seed: int) -> SimRigConfig:
         bearing_friction_n=rig.bearing_friction_n,
         viscous_friction_nspm=rig.viscous_friction_nspm,
         seed=seed,
+        actuators=SimActuatorConfig() if platform else SimActuatorConfig(count=0),
     )
 
 
@@ -124,14 +127,14 @@ def simulate(
     reference_substeps: int = 10,
 ) -> SimulationResult:
     """Calibrate the sim rig, run the rendered loop with the rider, replay on the reference."""
-    driver = SimRigDriver(sim_rig_config(params, seed))
+    driver = SimRigDriver(sim_rig_config(params, seed, platform=False))
     t0 = time.perf_counter()
     cal = run_calibration(
         driver, params.rig, params.chair.wheel_radius_m, rate_hz=params.control.rate_hz
     )
     cal_wall = time.perf_counter() - t0
     # A fresh plant (same seed, same truth) at rest, as if the session starts after the sweep.
-    driver = SimRigDriver(sim_rig_config(params, seed))
+    driver = SimRigDriver(sim_rig_config(params, seed, platform=False))
     left, right = cal.rim_models()
     renderer = HapticRenderer(params, scenario.terrain, left, right)
     virtual_rider = VirtualRider(rider, scenario.route_xy_m, seed)
