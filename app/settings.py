@@ -48,6 +48,9 @@ class Settings(BaseSettings):
     """Quick start: a demo patient and a virtual-rider session that starts at once."""
     viewer_port: int = Field(0, ge=0, le=65535)
     """0 picks a free port."""
+    viewer_shadows: bool = False
+    """The 3-D view's light casts shadows: worth it with a GPU; without one (software
+    WebGL) its shadow maps cost every browser showing the view most of a frame."""
 
     @field_validator("host")
     @classmethod

@@ -111,11 +111,13 @@ class RouteViewer:
         port: int = 0,
         rate_hz: float = 40.0,
         engine_rate_hz: float = 1000.0,
+        shadows: bool = False,
     ) -> None:
         if not (math.isfinite(rate_hz) and 1.0 <= rate_hz <= 120.0):
             raise ValueError(f"rate_hz must be within 1 to 120, got {rate_hz!r}")
         self._factory, self.engine, self._port = session_factory, engine, port
         self.rate_hz, self.engine_rate_hz = float(rate_hz), float(engine_rate_hz)
+        self.shadows = shadows
         self.frames = 0  # frames pushed to the scene: one per new sample
         self._server: viser.ViserServer | None = None
         self._threads: list[threading.Thread] = []
@@ -138,6 +140,9 @@ class RouteViewer:
             server = viser.ViserServer(host=HOST, port=self._port, verbose=False)
         self._server = server
         server.scene.set_up_direction("+z")
+        # viser's default key light casts shadows through three cascades of 1024² maps,
+        # each drawn every frame: without a GPU those passes cost more than the view itself.
+        server.scene.configure_default_lights(enabled=True, cast_shadow=self.shadows)
         self._gui["chair"] = server.scene.add_frame("/chair", show_axes=False, visible=False)
         for part in CHAIR_PARTS:
             name, at, q = f"/chair/{part.name}", part.position_m, part.wxyz
