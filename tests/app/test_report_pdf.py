@@ -154,12 +154,11 @@ def test_the_headline_table_has_each_sides_push_count(
     assert contains_run(strings, ["Distance [m]", num(m.distance_m)])
 
 
-def test_every_push_is_listed_when_there_are_at_most_sixty(
-    report: SessionReport, session_pdf: bytes
-) -> None:
-    pushes = report.metrics.pushes
-    assert len(pushes) <= 60
-    strings = pdf_strings(session_pdf)
+def test_every_push_is_listed_when_there_are_at_most_sixty(report: SessionReport) -> None:
+    # The first 60 of the rider's pushes (it pushes more often in some minutes than others).
+    pushes = report.metrics.pushes[:60]
+    sixty = dataclasses.replace(report, metrics=dataclasses.replace(report.metrics, pushes=pushes))
+    strings = pdf_strings(render_session_pdf(sixty, compress=False))
     assert f"Pushes ({len(pushes)}, both sides in time order)" in strings
     for p in pushes:
         assert contains_run(strings, [p.side, str(p.number), f"{p.start_s:.2f}"])
