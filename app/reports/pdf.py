@@ -224,6 +224,20 @@ SEGMENT_COLUMNS: tuple[Column, ...] = (
     ("Pushes\nL\n[count]", "pushes_left", 0),
     ("Pushes\nR\n[count]", "pushes_right", 0),
 )
+CLASS_COLUMNS: tuple[Column, ...] = (
+    ("Slope", "slope", None),
+    ("Surface", "surface", None),
+    ("Seg-\nments\n[count]", "segments", 0),
+    ("Mean\ngrade\n[%]", "mean_grade_pct", 1),
+    ("Time\n[s]", "duration_s", 1),
+    ("Dis-\ntance\n[m]", "distance_m", 1),
+    ("Mean\nspeed\n[m/s]", "mean_speed_mps", 2),
+    ("Work L\n[J]", "work_left_j", 1),
+    ("Work R\n[J]", "work_right_j", 1),
+    ("Pushes\nL\n[count]", "pushes_left", 0),
+    ("Pushes\nR\n[count]", "pushes_right", 0),
+)
+SEGMENT_ROWS_HEAD, SEGMENT_ROWS_TAIL = 40, 20
 PUSH_COLUMNS: tuple[Column, ...] = (
     ("Side", "side", None),
     ("No.", "number", 0),
@@ -254,9 +268,30 @@ def _segments(report: SessionReport, width: float) -> list[Flowable]:
     segments = report.metrics.segments
     if not segments:
         return [title, Paragraph("No running time: no segments.", BODY)]
-    rows = [[c[0] for c in SEGMENT_COLUMNS], *(_cells(g, SEGMENT_COLUMNS) for g in segments)]
+    classes = report.metrics.segment_classes
+    by_kind = [
+        Paragraph("Time and effort by slope and surface", BODY),
+        table(
+            [[c[0] for c in CLASS_COLUMNS], *(_cells(k, CLASS_COLUMNS) for k in classes)],
+            [17 * mm, 19 * mm, *[(width - 36 * mm) / 9] * 9],
+            align_from=2,
+        ),
+        Spacer(1, 3 * mm),
+        Paragraph(f"Each segment ({len(segments)}, in the order driven)", BODY),
+    ]
+    rows: list[list[Any]] = [[c[0] for c in SEGMENT_COLUMNS]]
+    extra: list[tuple[Any, ...]] = []
+    shown = elided(len(segments), SEGMENT_ROWS_HEAD, SEGMENT_ROWS_TAIL)
+    for k, i in enumerate(shown):
+        if i is None:
+            extra.append(("SPAN", (0, len(rows)), (-1, len(rows))))
+            skipped = omitted_count(shown, k)
+            note = f"… {skipped} segments omitted here; the segments CSV has all {len(segments)}."
+            rows.append(omitted_row(len(SEGMENT_COLUMNS), note))
+        else:
+            rows.append(_cells(segments[i], SEGMENT_COLUMNS))
     widths = [8 * mm, 17 * mm, 19 * mm, *[(width - 44 * mm) / 10] * 10]
-    return [title, table(rows, widths, align_from=3)]
+    return [title, *by_kind, table(rows, widths, align_from=3, extra=extra)]
 
 
 def _pushes(report: SessionReport, width: float) -> list[Flowable]:

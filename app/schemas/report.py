@@ -11,7 +11,15 @@ from fastapi import Query
 from pydantic import BaseModel, Field
 
 from app.reports.trends import TrendPoint
-from engine.analysis import Push, PushParams, RouteSegment, SegmentParams, SideSummary, Symmetry
+from engine.analysis import (
+    Push,
+    PushParams,
+    RouteSegment,
+    SegmentClass,
+    SegmentParams,
+    SideSummary,
+    Symmetry,
+)
 
 
 class AnalysisInfo(BaseModel):
@@ -57,6 +65,9 @@ class PushesReply(BaseModel):
     analysis: AnalysisInfo
     figures: SessionFigures
     segments: list[RouteSegment]
+    segment_classes: list[SegmentClass] = Field(
+        description="the segments summed per slope class and surface"
+    )
     pushes: list[Push]
     goals_reached: list[ReportEventOut]
     faults: list[ReportEventOut]

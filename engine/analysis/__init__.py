@@ -2,7 +2,13 @@
 from recorded telemetry arrays. Pure numpy/scipy: no database, no web, no I/O."""
 
 from engine.analysis.pushes import Push, PushParams, find_pushes, rim_power
-from engine.analysis.segments import RouteSegment, SegmentParams, route_segments
+from engine.analysis.segments import (
+    RouteSegment,
+    SegmentClass,
+    SegmentParams,
+    route_segments,
+    segment_classes,
+)
 from engine.analysis.session import (
     ANALYSIS_VERSION,
     SessionMetrics,
@@ -17,6 +23,7 @@ __all__ = [
     "Push",
     "PushParams",
     "RouteSegment",
+    "SegmentClass",
     "SegmentParams",
     "SessionMetrics",
     "SessionSignals",
@@ -26,4 +33,5 @@ __all__ = [
     "find_pushes",
     "rim_power",
     "route_segments",
+    "segment_classes",
 ]

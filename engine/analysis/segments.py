@@ -63,6 +63,55 @@ class RouteSegment:
 
 
 @dataclass(frozen=True)
+class SegmentClass:
+    """All the segments of one slope class on one surface, summed: the time and effort the
+    session spent on, say, uphill pavement. ``mean_grade_pct`` is weighted by time."""
+
+    slope: str
+    surface: str
+    segments: int
+    duration_s: float
+    distance_m: float
+    mean_speed_mps: float
+    mean_grade_pct: float
+    work_left_j: float
+    work_right_j: float
+    pushes_left: int
+    pushes_right: int
+
+
+def segment_classes(segments: tuple[RouteSegment, ...]) -> tuple[SegmentClass, ...]:
+    """The segments grouped by (slope, surface), in order of first appearance."""
+    groups: dict[tuple[str, str], list[RouteSegment]] = {}
+    for g in segments:
+        groups.setdefault((g.slope, g.surface), []).append(g)
+    out: list[SegmentClass] = []
+    for (slope, surface), members in groups.items():
+        duration = sum(g.duration_s for g in members)
+        distance = sum(g.distance_m for g in members)
+        out.append(
+            SegmentClass(
+                slope=slope,
+                surface=surface,
+                segments=len(members),
+                duration_s=duration,
+                distance_m=distance,
+                mean_speed_mps=distance / duration if duration > 0 else 0.0,
+                mean_grade_pct=(
+                    sum(g.mean_grade_pct * g.duration_s for g in members) / duration
+                    if duration > 0
+                    else 0.0
+                ),
+                work_left_j=sum(g.work_left_j for g in members),
+                work_right_j=sum(g.work_right_j for g in members),
+                pushes_left=sum(g.pushes_left for g in members),
+                pushes_right=sum(g.pushes_right for g in members),
+            )
+        )
+    return tuple(out)
+
+
+@dataclass(frozen=True)
 class SegmentInputs:
     """Per-sample inputs, all the same length: time [s], running mask, grade and cross-slope
     [%], surface index into ``surface_names``, distance travelled in the sample [m] and

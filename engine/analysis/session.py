@@ -26,7 +26,14 @@ import numpy.typing as npt
 
 from engine.analysis.filters import contiguous_runs, lowpass
 from engine.analysis.pushes import Push, PushParams, RimSignals, find_pushes, rim_power
-from engine.analysis.segments import RouteSegment, SegmentInputs, SegmentParams, route_segments
+from engine.analysis.segments import (
+    RouteSegment,
+    SegmentClass,
+    SegmentInputs,
+    SegmentParams,
+    route_segments,
+    segment_classes,
+)
 
 F64 = npt.NDArray[np.float64]
 ANALYSIS_VERSION = 1
@@ -108,6 +115,8 @@ class SessionMetrics:
     right: SideSummary
     symmetry: Symmetry
     segments: tuple[RouteSegment, ...]
+    segment_classes: tuple[SegmentClass, ...]
+    """The segments summed per slope class and surface (time and effort on each kind)."""
     pushes: tuple[Push, ...]
     push_params: PushParams = field(default_factory=PushParams)
     segment_params: SegmentParams = field(default_factory=SegmentParams)
@@ -120,7 +129,7 @@ class SessionMetrics:
             value = getattr(self, f.name)
             if f.name == "pushes":
                 continue
-            if f.name == "segments":
+            if f.name in ("segments", "segment_classes"):
                 out[f.name] = [asdict(s) for s in value]
             elif is_dataclass(value) and not isinstance(value, type):
                 out[f.name] = asdict(value)
@@ -240,6 +249,7 @@ def analyse_session(
             push_time_pct=symmetry_index(left.mean_push_time_s, right.mean_push_time_s),
         ),
         segments=segments,
+        segment_classes=segment_classes(segments),
         pushes=pushes,
         push_params=pp,
         segment_params=sp,

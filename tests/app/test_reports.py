@@ -145,6 +145,9 @@ def test_pushes_endpoint_counts_and_times_by_hand(signed_in: TestClient, session
     assert doc["analysis"]["push_parameters"]["power_threshold_w"] == 20.0
     assert doc["analysis"]["analysis_rate_hz"] == 200.0
     assert [(s["slope"], s["surface"]) for s in doc["segments"]] == [("level", "tile")]
+    (kind,) = doc["segment_classes"]
+    assert (kind["slope"], kind["segments"]) == ("level", 1)
+    assert kind["duration_s"] == pytest.approx(30.0)
 
 
 def test_a_higher_threshold_finds_fewer_pushes(signed_in: TestClient, session_id: int) -> None:

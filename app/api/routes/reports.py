@@ -216,6 +216,7 @@ def session_pushes(
             symmetry=m.symmetry,
         ),
         segments=list(m.segments),
+        segment_classes=list(m.segment_classes),
         pushes=list(m.pushes),
         goals_reached=[ReportEventOut(**dataclasses.asdict(e)) for e in report.goals_reached],
         faults=[ReportEventOut(**dataclasses.asdict(e)) for e in report.faults],

@@ -7,7 +7,13 @@ import math
 import numpy as np
 import pytest
 
-from engine.analysis import SegmentParams, SessionSignals, analyse_session
+from engine.analysis import (
+    RouteSegment,
+    SegmentParams,
+    SessionSignals,
+    analyse_session,
+    segment_classes,
+)
 from engine.analysis.session import symmetry_index
 from tests.engine.analysis.synthetic import RATE_HZ, half_sine_pushes
 
@@ -122,3 +128,39 @@ def test_mismatched_lengths_are_refused() -> None:
     sig = _signals(LEFT, RIGHT)
     with pytest.raises(ValueError, match="x_m has 3 samples"):
         SessionSignals(**{**vars(sig), "x_m": np.zeros(3)})
+
+
+def test_segment_classes_sum_time_and_effort_per_slope_and_surface() -> None:
+    def seg(
+        n: int, slope: str, surface: str, start: float, dur: float, grade: float
+    ) -> RouteSegment:
+        return RouteSegment(
+            number=n, slope=slope, surface=surface, mean_grade_pct=grade,
+            mean_cross_slope_pct=0.0, start_s=start, end_s=start + dur, duration_s=dur,
+            distance_m=dur * 1.0, mean_speed_mps=1.0, work_left_j=10.0 * dur,
+            work_right_j=5.0 * dur, pushes_left=n, pushes_right=1,
+        )  # fmt: skip
+
+    segments = (
+        seg(1, "level", "tile", 0.0, 10.0, 0.0),
+        seg(2, "uphill", "tile", 10.0, 4.0, 5.0),
+        seg(3, "level", "tile", 14.0, 6.0, 0.0),
+        seg(4, "uphill", "tile", 20.0, 12.0, 7.0),
+    )
+    level, uphill = segment_classes(segments)
+    assert (level.slope, level.surface, level.segments) == ("level", "tile", 2)
+    assert level.duration_s == 16.0 and level.distance_m == 16.0
+    assert level.work_left_j == 160.0 and level.pushes_left == 1 + 3
+    assert uphill.segments == 2 and uphill.duration_s == 16.0
+    assert uphill.mean_grade_pct == pytest.approx((5.0 * 4 + 7.0 * 12) / 16)  # time-weighted
+    assert uphill.work_right_j == 80.0 and uphill.pushes_right == 2
+
+
+def test_the_metrics_carry_the_classes_of_their_segments() -> None:
+    m = analyse_session(_signals(LEFT, RIGHT))
+    assert [(k.slope, k.surface, k.duration_s) for k in m.segment_classes] == [
+        ("level", "tile", pytest.approx(10.0)),
+        ("uphill", "tile", pytest.approx(5.0)),
+        ("uphill", "carpet", pytest.approx(5.0)),
+        ("level", "carpet", pytest.approx(10.0)),
+    ]
