@@ -25,29 +25,17 @@ from sqlalchemy.orm import Session
 
 from app.db.models import TelemetryChunk, TrainingSession
 from app.telemetry_codec import COLUMNS, PHYSICAL_COLUMNS, DecodedColumns, decode_columns
+from engine.live.channel import TELEMETRY_FIELDS
 
 F64 = NDArray[np.float64]
 REPORT_RATE_HZ = 200.0
 PAGE_CHUNKS = 256
 RUNNING = 3.0
-PHYSICAL: tuple[str, ...] = (
-    "t_s",
-    "x_m",
-    "y_m",
-    "heading_rad",
-    "pitch_rad",
-    "roll_rad",
-    "speed_left_mps",
-    "speed_right_mps",
-    "target_left_mps",
-    "target_right_mps",
-    "motor_left_nm",
-    "motor_right_nm",
-    "force_left_n",
-    "force_right_n",
-    "platform_pitch_rad",
-    "platform_roll_rad",
-)
+NOT_ANALYSED = ("hand_left_nm", "hand_right_nm", "state", "fault", "lateness_us", "exec_us")
+"""Telemetry fields a report does not reduce (the sim rider's own hand torques, the codes,
+which are reduced apart, and the loop's timing)."""
+PHYSICAL: tuple[str, ...] = tuple(f for f in TELEMETRY_FIELDS if f not in NOT_ANALYSED)
+"""The fields reduced to block means, ``t_s`` first (the channel's order)."""
 
 
 @dataclass(frozen=True)

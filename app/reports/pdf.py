@@ -263,6 +263,25 @@ def _cells(row: object, columns: Sequence[Column]) -> list[Any]:
     return out
 
 
+def _elided_rows(
+    items: Sequence[object], columns: Sequence[Column], head: int, tail: int, what: str
+) -> tuple[list[list[Any]], list[tuple[Any, ...]]]:
+    """A header and the rows of ``items`` (the first ``head`` and last ``tail`` of a longer
+    list, a spanning line saying how many were left out), and the spans' table styles."""
+    rows: list[list[Any]] = [[c[0] for c in columns]]
+    extra: list[tuple[Any, ...]] = []
+    shown = elided(len(items), head, tail)
+    for k, i in enumerate(shown):
+        if i is None:
+            extra.append(("SPAN", (0, len(rows)), (-1, len(rows))))
+            skipped = omitted_count(shown, k)
+            note = f"… {skipped} {what} omitted here; the {what} CSV has all {len(items)}."
+            rows.append(omitted_row(len(columns), note))
+        else:
+            rows.append(_cells(items[i], columns))
+    return rows, extra
+
+
 def _segments(report: SessionReport, width: float) -> list[Flowable]:
     title = Paragraph("Route segments", H2)
     segments = report.metrics.segments
@@ -279,17 +298,9 @@ def _segments(report: SessionReport, width: float) -> list[Flowable]:
         Spacer(1, 3 * mm),
         Paragraph(f"Each segment ({len(segments)}, in the order driven)", BODY),
     ]
-    rows: list[list[Any]] = [[c[0] for c in SEGMENT_COLUMNS]]
-    extra: list[tuple[Any, ...]] = []
-    shown = elided(len(segments), SEGMENT_ROWS_HEAD, SEGMENT_ROWS_TAIL)
-    for k, i in enumerate(shown):
-        if i is None:
-            extra.append(("SPAN", (0, len(rows)), (-1, len(rows))))
-            skipped = omitted_count(shown, k)
-            note = f"… {skipped} segments omitted here; the segments CSV has all {len(segments)}."
-            rows.append(omitted_row(len(SEGMENT_COLUMNS), note))
-        else:
-            rows.append(_cells(segments[i], SEGMENT_COLUMNS))
+    rows, extra = _elided_rows(
+        segments, SEGMENT_COLUMNS, SEGMENT_ROWS_HEAD, SEGMENT_ROWS_TAIL, "segments"
+    )
     widths = [8 * mm, 17 * mm, 19 * mm, *[(width - 44 * mm) / 10] * 10]
     return [title, *by_kind, table(rows, widths, align_from=3, extra=extra)]
 
@@ -299,17 +310,7 @@ def _pushes(report: SessionReport, width: float) -> list[Flowable]:
     title = Paragraph(f"Pushes ({len(pushes)}, both sides in time order)", H2)
     if not pushes:
         return [title, Paragraph("No pushes found.", BODY)]
-    rows: list[list[Any]] = [[c[0] for c in PUSH_COLUMNS]]
-    extra: list[tuple[Any, ...]] = []
-    shown = elided(len(pushes), PUSH_ROWS_HEAD, PUSH_ROWS_TAIL)
-    for k, i in enumerate(shown):
-        if i is None:
-            extra.append(("SPAN", (0, len(rows)), (-1, len(rows))))
-            skipped = omitted_count(shown, k)
-            note = f"… {skipped} pushes omitted here; the pushes CSV has all {len(pushes)}."
-            rows.append(omitted_row(len(PUSH_COLUMNS), note))
-        else:
-            rows.append(_cells(pushes[i], PUSH_COLUMNS))
+    rows, extra = _elided_rows(pushes, PUSH_COLUMNS, PUSH_ROWS_HEAD, PUSH_ROWS_TAIL, "pushes")
     widths = [12 * mm, 10 * mm, *[(width - 22 * mm) / 11] * 11]
     return [title, table(rows, widths, align_from=1, extra=extra)]
 
