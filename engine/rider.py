@@ -108,6 +108,7 @@ class VirtualRider:
         "_push_left_nm",
         "_push_right_nm",
         "_rng",
+        "_route0",
         "_route_len_m",
         "_seed",
         "_seg",
@@ -125,6 +126,7 @@ class VirtualRider:
         "_yaw_rate_radps",
         "_ys",
         "heading_error_rad",
+        "laps",
         "profile",
     )
 
@@ -138,6 +140,7 @@ class VirtualRider:
         self._inv_tau_per_s = 1.0 / profile.brake_smoothing_s
         self._inv_hand_speed = 1.0 / profile.max_hand_speed_mps
         self._build_route(route_xy_m)
+        self._route0 = (self._xs, self._ys)
         self.reset()
 
     def _build_route(self, route_xy_m: Sequence[tuple[float, float]]) -> None:
@@ -163,6 +166,8 @@ class VirtualRider:
 
     def reset(self) -> None:
         """Back to the state before the first tick (same seed, route progress at the start)."""
+        if (self._xs, self._ys) != self._route0:  # turned back on a round trip
+            self._build_route(list(zip(*self._route0, strict=True)))
         self._rng = random.Random(self._seed)
         self._cycle_start_s = -math.inf  # no cycle yet: the contact phase test fails
         self._cycle_end_s = self.profile.start_delay_s
@@ -182,6 +187,8 @@ class VirtualRider:
         self._split = 0.0
         self._trim = 0.0
         self.heading_error_rad = 0.0
+        self.laps = 0
+        """Ends of the route reached and turned back from (``round_trips``)."""
         self._seg = 0
         self._look_seg = 0
         self._progress_m = 0.0
@@ -190,6 +197,14 @@ class VirtualRider:
         self._next_perception_s = -math.inf
         self._last_perception_s = math.nan
         self._t_prev_s = math.nan
+
+    def _turn_back(self) -> None:
+        """``round_trips``: the route's end reached, ride it back from here. Rebuilds the
+        route lists (an allocation once a lap, not a tick); the steering turns the chair."""
+        self._build_route(list(zip(reversed(self._xs), reversed(self._ys), strict=True)))
+        self._seg = self._look_seg = 0
+        self._progress_m = 0.0
+        self.laps += 1
 
     @property
     def finished(self) -> bool:
@@ -416,7 +431,10 @@ class VirtualRider:
                 target_y = ys[look] + uy[look] * ahead_m
             near_end = math.hypot(x_m - xs[last], y_m - ys[last]) < END_RADIUS_M
             if near_end or along_m > seg_len[seg] or self._progress_m >= self._route_len_m:
-                self._finished = True
+                if p.round_trips:
+                    self._turn_back()
+                else:
+                    self._finished = True
         err = _wrap(math.atan2(target_y - y_m, target_x - x_m) - heading_rad)
         self.heading_error_rad = err
         # The yaw rate the rider sees on screen; a push corrects the heading the chair will

@@ -97,6 +97,9 @@ class RiderProfile:
         10.0, "N·m/rad", 0.0, 60.0, "one-sided drag on the inner rim, per rad of error over 0.2"
     )
     lookahead_m: float = _p(1.5, "m", 0.3, 10.0, "pure-pursuit lookahead distance along the route")
+    round_trips: bool = _flag(
+        False, "at the route's end turn round and ride it back, again and again (demos)"
+    )
     jitter_frac: float = _p(
         0.0, "1", 0.0, 0.3, "seeded cycle-to-cycle spread (1 sigma) of peak, period, contact"
     )

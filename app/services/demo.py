@@ -61,7 +61,7 @@ def ensure_demo_session(db: Session, duration_s: float = 600.0) -> int:
         scenario_id=scenario.id,
         scheduled_at=dt.datetime.now(dt.UTC),
         planned_duration_s=duration_s,
-        rider="steady",
+        rider="laps",
         notes="demo session (virtual rider)",
         created_by_id=user.id if user is not None else None,
     )

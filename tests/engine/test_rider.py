@@ -238,6 +238,22 @@ def test_symmetric_rider_follows_a_corner_and_stops_at_the_end() -> None:
     assert abs(end["speed"]) < 0.01
 
 
+def test_round_trips_turn_back_at_the_end_and_never_finish() -> None:
+    route = [(0.0, 0.0), (10.0, 0.0)]
+    rider = VirtualRider(dataclasses.replace(load_rider("laps"), jitter_frac=0.0), route, seed=0)
+    end = unicycle(rider, 60.0)
+    assert not rider.finished
+    assert rider.laps >= 2  # there, back, there again at ~1.1 m/s over 60 s
+    assert -2.0 < end["x"] < 12.0 and end["max_abs_y"] < 3.0
+    assert abs(end["speed"]) > 0.3  # still riding
+    once = VirtualRider(dataclasses.replace(load_rider("laps"), jitter_frac=0.0), route, seed=0)
+    first = unicycle(once, 14.0)
+    assert once.laps == 1  # reached the far end, riding back west
+    once.reset()  # the route runs east again, as at the start
+    assert once.laps == 0
+    assert unicycle(once, 14.0) == first and once.laps == 1
+
+
 def test_after_the_route_end_the_rider_only_brakes() -> None:
     rider = VirtualRider(flat_rider(steer=True), [(0.0, 0.0), (5.0, 0.0)], seed=0)
     for i in range(2000):
@@ -286,7 +302,7 @@ def test_route_points_must_be_finite() -> None:
 
 def test_builtin_riders_load() -> None:
     names = builtin_rider_names()
-    assert names == ["asymmetric", "descent_braking", "gentle", "spin", "sprint", "steady"]
+    assert names == ["asymmetric", "descent_braking", "gentle", "laps", "spin", "sprint", "steady"]
     for name in names:
         assert load_rider(name).name == name
     assert load_rider("steady").push_frequency_hz == 1.0
