@@ -11,10 +11,14 @@ dashboard's hook ``window.wheelsimLoadHistory``, shows ``--window`` seconds, and
 the plots' frames (``window.wheelsimPlotStats.frames``) from an animation-frame callback for
 ``--seconds``: frames per whole second (p50, min), JS time per frame, and main-thread long
 tasks (> 50 ms, the 3-D view's frame included: it is same-origin and shares the thread). Row
-one has the 3-D view off (``?viewer=off``), as the dashboard's docs ask of a plot benchmark;
-row two has it on, measured once viser's canvas is up. The loop's jitter over each row, and
-over as long with no page open before them (the reference), comes from the recorded
-telemetry: a browser rendering WebGL without a GPU competes with the loop for the CPU.
+one has the 3-D view off (``?viewer=off``), for comparison; row two has it embedded as the
+live page ships it (its frame-rate cap, the server's shadow setting), measured once viser's
+canvas is up and with the chair moving. Row two also says what the view was and did, read
+from viser's own hooks in its frame: its canvas in pixels and the device pixel ratio, the
+frame cap, the lights casting shadows, the frames three.js rendered per second and how far
+the chair moved in the view's scene. The loop's jitter over each row, and over as long with
+no page open before them (the reference), comes from the recorded telemetry: a browser
+rendering WebGL without a GPU competes with the loop for the CPU.
 """
 
 from __future__ import annotations
@@ -115,6 +119,25 @@ MEASURE_JS = """async (seconds) => {
   return { elapsedMs: performance.now() - t0, frames, frameMs, frameCount: stats.frames - frames0,
            longTasks: longTasks.filter(([s]) => s >= t0), points0, points: stats.points,
            drawnPoints: stats.drawnPoints, windowS: stats.windowS };
+}"""
+
+
+# Runs in the page: the embedded 3-D view as it is now (viser's test hooks on its window:
+# three.js' renderer counters and scene, the chair's node; the live page's cap and the
+# WebGL renderer it found).
+VIEWER_JS = """() => {
+  const w = document.getElementById("viewer-frame").contentWindow;
+  const hooks = w && w.__viserTestpoints, mutable = w && w.__viserMutable;
+  if (!hooks || !mutable || !mutable.scene || !mutable.canvas) return null;
+  let shadowLights = 0;
+  mutable.scene.traverse((o) => { if (o.isLight && o.castShadow) shadowLights += 1; });
+  const node = mutable.nodeRefFromName["/chair"];
+  const c = mutable.canvas;
+  return { at: performance.now(), frames: hooks.rendererInfo.render.frame,
+           canvasPx: [c.width, c.height], cssPx: [c.clientWidth, c.clientHeight],
+           dpr: w.devicePixelRatio, capHz: w.__wheelsimFrameCap ? w.__wheelsimFrameCap.hz : null,
+           renderer: document.getElementById("viewer").dataset.webglRenderer || "",
+           shadowLights, chair: node ? [node.position.x, node.position.y, node.position.z] : null };
 }"""
 
 
@@ -227,11 +250,33 @@ def _measure_page(
         page.wait_for_timeout(1e3 * WARMUP_S)
         window = start_window()
         before = dict(received)
+        view0 = page.evaluate(VIEWER_JS) if viewer else None
         raw = page.evaluate(MEASURE_JS, cfg.seconds)
+        view1 = page.evaluate(VIEWER_JS) if viewer else None
         counts = {k: v - before[k] for k, v in received.items()}
     finally:
         context.close()
-    return _row(raw, viewer, held, counts), window
+    if viewer and (view0 is None or view1 is None):
+        raise ApiBenchError("the 3-D view's frame has no viser scene to read")
+    row = _row(raw, viewer, held, counts)
+    row["view"] = _view(view0, view1) if view0 is not None and view1 is not None else None
+    return row, window
+
+
+def _view(v0: dict[str, Any], v1: dict[str, Any]) -> dict[str, Any]:
+    """What the embedded view was (at the row's end) and did over the row."""
+    a, b = v0["chair"], v1["chair"]
+    moved = math.dist(a, b) if a is not None and b is not None else math.nan
+    return {
+        "canvas_px": v1["canvasPx"],
+        "css_px": v1["cssPx"],
+        "device_pixel_ratio": v1["dpr"],
+        "frame_cap_hz": v1["capHz"],
+        "webgl_renderer": v1["renderer"],
+        "shadow_casting_lights": v1["shadowLights"],
+        "frames_per_s": (v1["frames"] - v0["frames"]) / ((v1["at"] - v0["at"]) / 1e3),
+        "chair_moved_m": moved,
+    }
 
 
 def _row(raw: dict[str, Any], viewer: bool, held: int, received: dict[str, int]) -> dict[str, Any]:
@@ -358,6 +403,17 @@ def report_rows(out: dict[str, Any]) -> list[tuple[Any, ...]]:
     def ms(r: dict[str, Any]) -> str:
         return "{p50:.1f} / {p99:.1f} / {max:.1f}".format(**r["frame_js_ms"])
 
+    def view(f: Any) -> tuple[Any, Any, Any]:
+        return "", "—", f(on["view"])
+
+    def canvas(v: dict[str, Any]) -> str:
+        (w, h), (cw, ch) = v["canvas_px"], v["css_px"]
+        return f"{w}×{h} ({cw}×{ch} CSS px at {v['device_pixel_ratio']:g})"
+
+    def config(v: dict[str, Any]) -> str:
+        cap = f"{v['frame_cap_hz']:g} Hz" if v["frame_cap_hz"] else "none"
+        return f"{cap} / {v['shadow_casting_lights']}"
+
     rows: list[tuple[Any, ...]] = [
         ("plot frames per second: p50", *page(lambda r: r["fps"]["p50"])),
         ("plot frames per second: quietest second", *page(lambda r: r["fps"]["min"])),
@@ -373,6 +429,10 @@ def report_rows(out: dict[str, Any]) -> list[tuple[Any, ...]]:
         ("live messages per s reaching the page", *page(lambda r: r["live_messages_per_s"])),
         ("live samples into the plot buffers per s", *page(lambda r: r["live_samples_per_s"])),
         ("3-D view messages per s (browser)", *page(lambda r: r["viewer_messages_per_s"])),
+        ("3-D view canvas px", *view(canvas)),
+        ("3-D view frame cap / shadow-casting lights", *view(config)),
+        ("3-D view frames rendered per s", *view(lambda v: v["frames_per_s"])),
+        ("3-D view: chair moved in its scene m", *view(lambda v: v["chair_moved_m"])),
         ("loop jitter p99 µs", *loop(lambda w: w["jitter_us"]["p99"])),
         ("loop jitter max µs", *loop(lambda w: w["jitter_us"]["max"])),
         ("loop missed deadlines", *loop(lambda w: w["missed"])),

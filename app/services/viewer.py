@@ -141,7 +141,8 @@ class RouteViewer:
         self._server = server
         server.scene.set_up_direction("+z")
         # viser's default key light casts shadows through three cascades of 1024² maps,
-        # each drawn every frame: without a GPU those passes cost more than the view itself.
+        # each a pass over the scene every frame (38 draw calls and 118 k triangles a frame
+        # instead of 16 and 49 k): without a GPU the view cannot afford them.
         server.scene.configure_default_lights(enabled=True, cast_shadow=self.shadows)
         self._gui["chair"] = server.scene.add_frame("/chair", show_axes=False, visible=False)
         for part in CHAIR_PARTS:
@@ -390,7 +391,9 @@ class RouteViewer:
             node.remove()
         scene = server.scene
         sc.nodes = [
-            scene.add_glb("/terrain", assets.glb, receive_shadow=0.4),
+            # A shadow-receiving mesh is the terrain drawn a second time (viser overlays a
+            # ShadowMaterial copy): without shadows that doubles the view's dearest draw.
+            scene.add_glb("/terrain", assets.glb, receive_shadow=0.4 if self.shadows else False),
             scene.add_line_segments("/route", segments(assets.route_m), ROUTE_RGB, thickness=0.05),
         ]
         for i, (name, x, y, z, radius) in enumerate(assets.goals):

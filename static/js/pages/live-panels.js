@@ -7,6 +7,7 @@ import { auth } from "../auth.js";
 import { fmt, h, fill } from "../dom.js";
 import { DRIVE_KEYS, startDriving } from "../drive.js";
 import { watchFrameForEstop } from "../estop.js";
+import { capAnimationFrames, isSoftwareRenderer, webglRenderer } from "../frame-cap.js";
 import { CLEAR_STEPS, describeFault } from "../faults.js";
 import { drawMarker, drawScenario } from "../scenario-map.js";
 
@@ -118,11 +119,23 @@ export function drivePanel(rigKind) {
 // ---- 3-D view -----------------------------------------------------------------------
 
 const VIEWER_PREF = "wheelsim.viewer";
+/**
+ * The embedded view's frame-rate cap [1/s] where WebGL is rendered on the CPU (no usable
+ * GPU). Each frame the view renders then holds the page's main thread for 0.1–0.15 s: the
+ * compositor reads the frame's pixels back and waits for the software rasterizer, which
+ * runs on one thread of the GPU process. Measured (`wheelsim bench dashboard`, 2 cores):
+ * uncapped the view managed ~5 frames a second and the plots as many; capped at 4 Hz the
+ * plots draw 21 a second (the quietest second 10). With a GPU the view is uncapped, and
+ * the full-screen tab is always viser's own.
+ */
+export const SOFTWARE_VIEW_HZ = 4;
 
 /**
- * The 3-D view, embedded from /viewer/. It can be switched off (remembered on this
- * device, or `?viewer=off` in the page's address): on a machine without a GPU its WebGL
- * shares the main thread with the plots.
+ * The 3-D view, embedded from /viewer/. The frame is same-origin, so it shares the page's
+ * main thread with the plots: without a GPU it draws at most SOFTWARE_VIEW_HZ frames a
+ * second here (viser itself stops drawing while the frame is scrolled out of sight or the
+ * tab is hidden). It can be switched off (remembered on this device, or `?viewer=off` in
+ * the page's address).
  */
 export function viewerPanel(query) {
   const wanted = query.get("viewer") ? query.get("viewer") !== "off" : localStorage.getItem(VIEWER_PREF) !== "off";
@@ -130,12 +143,22 @@ export function viewerPanel(query) {
   const note = h("p", { class: "viewer-note", id: "viewer-note", hidden: true, role: "status" });
   const toggle = h("input", { type: "checkbox", id: "viewer-toggle", "data-testid": "viewer-toggle", checked: wanted });
   watchFrameForEstop(frame);
+  const renderer = webglRenderer();
+  const capHz = isSoftwareRenderer(renderer) ? SOFTWARE_VIEW_HZ : 0;
+  frame.addEventListener("load", () => {
+    if (!capHz || frame.getAttribute("src") === "about:blank") return;
+    try {
+      capAnimationFrames(frame.contentWindow, capHz);
+    } catch {
+      /* not same-origin: nothing of the frame's runs on our thread */
+    }
+  });
   const el = h("section", { class: "card viewer-panel", "aria-labelledby": "viewer-title" },
     h("div", { class: "panel-head" },
       h("h2", { id: "viewer-title" }, "3-D view"),
       h("a", { href: "/viewer/", target: "_blank", rel: "noopener", id: "viewer-fullscreen", "data-testid": "viewer-fullscreen" }, "Full screen (new tab)")),
     h("label", { class: "checkbox viewer-toggle", for: "viewer-toggle" }, toggle, " Show the 3-D view here"),
-    h("div", { id: "viewer", "data-testid": "viewer", class: "viewer" }, frame, note));
+    h("div", { id: "viewer", "data-testid": "viewer", class: "viewer", "data-webgl-renderer": renderer, "data-frame-cap-hz": capHz }, frame, note));
   const show = (on) => {
     if (!on) {
       frame.setAttribute("src", "about:blank");
