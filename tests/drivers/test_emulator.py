@@ -48,15 +48,26 @@ def emu() -> Iterator[BoardEmulator]:
         yield e
 
 
-def run(d: SerialRigDriver, seconds: float, cmd: RigCommand | None = ONE_NM) -> list[RigSensors]:
-    """A 1 kHz-ish host loop for ``seconds``; ``cmd=None`` keeps the host silent."""
+def run(
+    d: SerialRigDriver,
+    seconds: float,
+    cmd: RigCommand | None = ONE_NM,
+    steps_s: list[float] | None = None,
+) -> list[RigSensors]:
+    """A 1 kHz-ish host loop for ``seconds``; ``cmd=None`` keeps the host silent.
+    ``steps_s`` receives the time between successive reads (a VM freeze shows as a long one)."""
     out = []
     end = time.monotonic() + seconds
+    last = time.monotonic()
     while time.monotonic() < end:
         if cmd is not None:
             d.write(cmd)
         time.sleep(0.001)
-        out.append(d.read(time.monotonic()))
+        now = time.monotonic()
+        if steps_s is not None:
+            steps_s.append(now - last)
+        last = now
+        out.append(d.read(now))
     return out
 
 
@@ -217,7 +228,8 @@ def test_wire_faults_are_counted_and_never_acted_on(emu: BoardEmulator, fault: s
     try:
         run(d, 0.01)
         emu.inject_fault(fault)
-        readings = run(d, 0.3, RigCommand(2.0, -2.0))
+        steps: list[float] = []
+        readings = run(d, 0.3, RigCommand(2.0, -2.0), steps)
         stats = d.stats
         if fault == "replay":
             assert stats["stale"] + stats["duplicates"] > 10, stats
@@ -226,7 +238,13 @@ def test_wire_faults_are_counted_and_never_acted_on(emu: BoardEmulator, fault: s
         assert emu.counts[{"corrupt": "corrupted", "truncate": "truncated"}.get(fault, "replayed")]
         seqs = [r.seq for r in readings]
         assert seqs == sorted(seqs)  # a replayed STATE never wins
-        assert {r.fault for r in readings} <= {"", "board_watchdog"}  # (a >50 ms VM stall)
+        # Bad frames never fault the link. A whole-VM freeze can: over 50 ms the board's
+        # watchdog trips; one as long as the link timeout (seen on CI) starves the host of
+        # every STATE, and then link_lost is right — allowed only if this loop saw it.
+        allowed = {"", "board_watchdog"}
+        if max(steps) >= d.link_timeout_s:
+            allowed.add("link_lost")
+        assert {r.fault for r in readings} <= allowed, (max(steps), d.stats)
         torques = sorted(r.motor_left_torque_nm for r in readings)
         assert all(abs(x) <= 8.0 for x in torques)  # only ever values the board measured
         assert abs(torques[len(torques) // 2] - 2.0) < 0.1
