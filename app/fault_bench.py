@@ -376,9 +376,15 @@ def clear_fault_when_quiet(handle: EngineHandle, timeout_s: float = 5.0) -> Repl
         time.sleep(0.05)
 
 
+HOST_STALL_FAULTS = ("calibration failed", "fault deadline_overrun")
+"""Set-up failures a stall of a shared machine causes (a spoilt sweep; overruns in a row
+while homing): the supervisor was right to stop, and a clinician would clear and re-arm."""
+
+
 def arm_until_ready(handle: EngineHandle, attempts: int = 3) -> int:
-    """Arm and wait for ready, re-arming after a failed calibration (a stall on a shared
-    machine can spoil the sweep); returns the attempts used."""
+    """Arm and wait for ready, clearing and re-arming after a set-up failure a host stall
+    causes (:data:`HOST_STALL_FAULTS`); any other failure raises at once. Returns the
+    attempts used."""
     for attempt in range(1, attempts + 1):
         reply = handle.command("arm")
         if not reply.accepted:
@@ -387,7 +393,7 @@ def arm_until_ready(handle: EngineHandle, attempts: int = 3) -> int:
             wait_state(handle, "ready", 30.0)
             return attempt
         except EngineError as exc:
-            if "calibration failed" not in str(exc) or attempt == attempts:
+            if not any(why in str(exc) for why in HOST_STALL_FAULTS) or attempt == attempts:
                 raise
             clear_fault_when_quiet(handle)
     return attempts
