@@ -15,9 +15,9 @@ import json
 import threading
 from collections.abc import Iterator
 from contextlib import contextmanager
-from typing import Any, Literal
+from typing import Annotated, Any, Literal
 
-from fastapi import APIRouter, HTTPException, status
+from fastapi import APIRouter, Depends, HTTPException, status
 from fastapi.responses import Response, StreamingResponse
 from sqlalchemy import select
 
@@ -89,6 +89,19 @@ def _report(services: Services, session_id: int, params: PushParams) -> SessionR
             ) from None
 
 
+def session_report(
+    session_id: PathId,
+    services: ServicesDep,
+    _user: CurrentUser,
+    power_threshold_w: PowerThreshold = _DEFAULT.power_threshold_w,
+) -> SessionReport:
+    """The session's report, built for this request (signed in first, then 404/409/503)."""
+    return _report(services, session_id, _params(power_threshold_w))
+
+
+ReportDep = Annotated[SessionReport, Depends(session_report)]
+
+
 def _attachment(name: str) -> dict[str, str]:
     return {"Content-Disposition": f'attachment; filename="{name}"'}
 
@@ -103,19 +116,13 @@ _PDF: dict[int | str, dict[str, Any]] = {
     response_class=Response,
     responses={**_PDF, **errors(401, 404, 409, 503)},
 )
-def session_report_pdf(
-    session_id: PathId,
-    services: ServicesDep,
-    _user: CurrentUser,
-    power_threshold_w: PowerThreshold = _DEFAULT.power_threshold_w,
-) -> Response:
+def session_report_pdf(report: ReportDep) -> Response:
     """The session's PDF report: patient, wheelchair, scenario, figures, route map, plots,
     segments, pushes, events and faults."""
-    report = _report(services, session_id, _params(power_threshold_w))
     return Response(
         render_session_pdf(report),
         media_type="application/pdf",
-        headers=_attachment(f"session-{session_id}-report.pdf"),
+        headers=_attachment(f"session-{report.session.id}-report.pdf"),
     )
 
 
@@ -160,20 +167,15 @@ def session_report_csv(
     },
 )
 def session_report_sidecar(
-    session_id: PathId,
-    services: ServicesDep,
-    _user: CurrentUser,
-    table: Literal["pushes", "segments", "telemetry"] = "pushes",
-    power_threshold_w: PowerThreshold = _DEFAULT.power_threshold_w,
+    report: ReportDep, table: Literal["pushes", "segments", "telemetry"] = "pushes"
 ) -> Response:
     """The JSON sidecar of ``report.csv?table=…``: every column with its unit and meaning,
     the session, patient, wheelchair and scenario, the analysis parameters and summary,
     the software version and the named events."""
-    report = _report(services, session_id, _params(power_threshold_w))
     return Response(
         json.dumps(sidecar(report, table), ensure_ascii=False, indent=1),
         media_type="application/json",
-        headers=_attachment(f"session-{session_id}-{table}.csv.json"),
+        headers=_attachment(f"session-{report.session.id}-{table}.csv.json"),
     )
 
 
@@ -182,18 +184,12 @@ def session_report_sidecar(
     response_model=PushesReply,
     responses=errors(401, 404, 409, 503),
 )
-def session_pushes(
-    session_id: PathId,
-    services: ServicesDep,
-    _user: CurrentUser,
-    power_threshold_w: PowerThreshold = _DEFAULT.power_threshold_w,
-) -> PushesReply:
+def session_pushes(report: ReportDep) -> PushesReply:
     """Every push of both sides in time order, the route segments and the session's
     figures (definitions and units: docs/reports.md)."""
-    report = _report(services, session_id, _params(power_threshold_w))
     m = report.metrics
     return PushesReply(
-        session_id=session_id,
+        session_id=report.session.id,
         state=report.session.state,
         analysis=AnalysisInfo(
             version=m.analysis_version,
