@@ -15,19 +15,16 @@ from __future__ import annotations
 
 import dataclasses
 import datetime as dt
-import secrets
-import tempfile
 import time
 from collections.abc import Callable
 from dataclasses import dataclass
-from pathlib import Path
 from typing import Any
 
 import httpx
 
 from app.bench_api_client import ClientAuth, LoadResult, LoadTarget, patient_body, run_load
 from app.bench_api_loop import LoopFigures, Window, fault_events, ratio, window_figures
-from app.bench_api_server import ApiBenchError, ServerUnderTest, prepare_db
+from app.bench_api_server import ApiBenchError, ServerUnderTest, bench_database
 
 __all__ = ["ApiBenchConfig", "ApiBenchError", "ApiBenchResult", "report_rows", "run_api_bench"]
 
@@ -253,11 +250,7 @@ def run_api_bench(cfg: ApiBenchConfig, progress: Progress | None = None) -> ApiB
     def phase(offset: float) -> Progress | None:
         return None if progress is None else (lambda f: progress(0.5 * (offset + f)))
 
-    password = secrets.token_urlsafe(16)
-    with tempfile.TemporaryDirectory(prefix="wheelsim-bench-api-") as tmp:
-        data_dir = Path(tmp)
-        db_url = f"sqlite:///{data_dir / 'b.db'}"
-        prepare_db(db_url, BENCH_USER, password)
+    with bench_database("wheelsim-bench-api-", BENCH_USER) as (data_dir, db_url, password):
         server = ServerUnderTest(data_dir, db_url)
         try:
             with (

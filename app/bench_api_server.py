@@ -7,12 +7,16 @@ an operator stops it (SIGINT: uvicorn's graceful shutdown), harder only if that 
 
 from __future__ import annotations
 
+import contextlib
 import os
+import secrets
 import signal
 import socket
 import subprocess
 import sys
+import tempfile
 import time
+from collections.abc import Iterator
 from pathlib import Path
 
 import httpx
@@ -47,6 +51,19 @@ def prepare_db(url: str, username: str, password: str) -> None:
             db.commit()
     finally:
         engine.dispose()
+
+
+@contextlib.contextmanager
+def bench_database(prefix: str, username: str) -> Iterator[tuple[Path, str, str]]:
+    """A temporary data directory with a migrated SQLite database holding one clinician
+    ``username`` with a fresh random password: yields ``(data_dir, db_url, password)``;
+    removed afterwards (so read the database before leaving the ``with``)."""
+    password = secrets.token_urlsafe(16)
+    with tempfile.TemporaryDirectory(prefix=prefix) as tmp:
+        data_dir = Path(tmp)
+        db_url = f"sqlite:///{data_dir / 'b.db'}"
+        prepare_db(db_url, username, password)
+        yield data_dir, db_url, password
 
 
 class ServerUnderTest:

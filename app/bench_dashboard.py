@@ -27,12 +27,9 @@ import argparse
 import datetime as dt
 import math
 import os
-import secrets
-import tempfile
 import time
 from collections.abc import Callable
 from dataclasses import dataclass
-from pathlib import Path
 from typing import Any
 from urllib.parse import urlsplit
 
@@ -43,7 +40,7 @@ from playwright.sync_api import Error as PlaywrightError
 
 from app.bench_api_client import patient_body
 from app.bench_api_loop import Window, fault_events, window_figures
-from app.bench_api_server import ApiBenchError, prepare_db
+from app.bench_api_server import ApiBenchError, ServerUnderTest, bench_database
 from app.cli.errors import UsageError
 from app.cli.output import print_json, print_table, progress_bar
 
@@ -318,16 +315,10 @@ def _row(raw: dict[str, Any], viewer: bool, held: int, received: dict[str, int])
 
 
 def run_dashboard_bench(cfg: DashboardBenchConfig, progress: Any = None) -> dict[str, Any]:
-    from app.bench_api_server import ServerUnderTest
-
     chromium_executable()  # fail before starting anything
-    password = secrets.token_urlsafe(16)
     rows: list[dict[str, Any]] = []
     windows: list[Window] = []
-    with tempfile.TemporaryDirectory(prefix="wheelsim-bench-dashboard-") as tmp:
-        data_dir = Path(tmp)
-        db_url = f"sqlite:///{data_dir / 'b.db'}"
-        prepare_db(db_url, BENCH_USER, password)
+    with bench_database("wheelsim-bench-dashboard-", BENCH_USER) as (data_dir, db_url, password):
         server = ServerUnderTest(data_dir, db_url, viewer=True)
         try:
             with httpx.Client(base_url=server.base_url, timeout=30.0) as http:

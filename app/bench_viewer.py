@@ -20,13 +20,10 @@ import argparse
 import asyncio
 import datetime as dt
 import math
-import secrets
-import tempfile
 import time
 from collections.abc import Callable
 from dataclasses import dataclass, field
 from importlib.metadata import version
-from pathlib import Path
 from typing import Any
 
 import httpx
@@ -38,7 +35,7 @@ from websockets.typing import Subprotocol
 
 from app.bench_api_client import patient_body
 from app.bench_api_loop import LoopFigures, Window, fault_events, ratio, window_figures
-from app.bench_api_server import ApiBenchError, ServerUnderTest, prepare_db
+from app.bench_api_server import ApiBenchError, ServerUnderTest, bench_database
 from app.cli.errors import UsageError
 from app.cli.output import print_json, print_table, progress_bar
 
@@ -224,11 +221,7 @@ async def _watch(
 
 
 def run_viewer_bench(cfg: ViewerBenchConfig, progress: Progress | None = None) -> dict[str, Any]:
-    password = secrets.token_urlsafe(16)
-    with tempfile.TemporaryDirectory(prefix="wheelsim-bench-viewer-") as tmp:
-        data_dir = Path(tmp)
-        db_url = f"sqlite:///{data_dir / 'b.db'}"
-        prepare_db(db_url, BENCH_USER, password)
+    with bench_database("wheelsim-bench-viewer-", BENCH_USER) as (data_dir, db_url, password):
         server = ServerUnderTest(data_dir, db_url, viewer=True)
         try:
             with httpx.Client(base_url=server.base_url, timeout=30.0) as http:
