@@ -13,6 +13,7 @@ from collections.abc import Callable
 from dataclasses import asdict, dataclass
 from typing import Any
 
+from drivers.native import status as native_status
 from drivers.sim import SimActuatorConfig, SimRigConfig, SimRigDriver
 from engine.calibration import CalibrationResult, run_calibration
 from engine.chair import ChairState
@@ -95,6 +96,7 @@ class SimulationResult:
             "sim_s": self.sim_s,
             "wall_s": rec.wall_s,
             "realtime_factor": self.realtime_factor,
+            "compiled": native_status().active,
             "reference_wall_s": self.reference.wall_s,
             "calibration_wall_s": self.calibration_wall_s,
             "distance_m": self.distance_m,

@@ -7,10 +7,14 @@ another's dependencies.
 
 from __future__ import annotations
 
-from collections.abc import Callable
-from typing import Any
+from drivers.native import install as _install_native
 
-from drivers.base import RigDriver
+_install_native()  # before any compiled module can be imported (drivers/native.py)
+
+from collections.abc import Callable  # noqa: E402
+from typing import Any  # noqa: E402
+
+from drivers.base import RigDriver  # noqa: E402
 
 DriverFactory = Callable[..., RigDriver]
 

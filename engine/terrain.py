@@ -21,7 +21,7 @@ edge values.
 
 from __future__ import annotations
 
-from typing import TypeVar
+from typing import Any
 
 import numpy as np
 import numpy.typing as npt
@@ -34,10 +34,9 @@ DEFAULT_RESOLUTION_M = 0.1
 DEFAULT_TRANSITION_M = 0.5
 
 
-_A = TypeVar("_A", FloatGrid, IndexGrid)
-
-
-def _read_only(a: _A) -> _A:
+def _read_only(a: npt.NDArray[Any]) -> npt.NDArray[Any]:
+    """A read-only view (a plain signature: mypyc does not compile value-restricted
+    TypeVars the way mypy checks them)."""
     view = a.view()
     view.flags.writeable = False
     return view

@@ -49,8 +49,28 @@ want=$(cat pyproject.toml constraints.txt 2>/dev/null | sha256sum | cut -d' ' -f
 if [ ! -f "$stamp" ] || [ "$(cat "$stamp")" != "$want" ]; then
   echo "setup: installing WheelSim and its dependencies into .venv (pinned by constraints.txt)" >&2
   .venv/bin/python -m pip install -q --disable-pip-version-check --upgrade pip
-  .venv/bin/python -m pip install -q --disable-pip-version-check -c constraints.txt -e '.[dev]'
+  .venv/bin/python -m pip install -q --disable-pip-version-check -c constraints.txt -e '.[dev]' setuptools
   echo "$want" > "$stamp"
+fi
+
+# The compiled hot path (drivers/native.py): mypyc needs a C compiler and Python's headers.
+# Without them WheelSim runs the same code interpreted, about 2.4x slower, and says so;
+# WHEELSIM_NATIVE=require (CI) makes a missing build an error, =0 skips it.
+if [ "${WHEELSIM_NATIVE:-}" != "0" ]; then
+  headers=$(.venv/bin/python -c 'import sysconfig; print(sysconfig.get_paths()["include"])')
+  if ! command -v cc >/dev/null 2>&1 || [ ! -f "$headers/Python.h" ]; then
+    if [ "$(id -u)" -eq 0 ] && command -v apt-get >/dev/null 2>&1; then
+      ver=$(.venv/bin/python -c 'import sys; print(f"{sys.version_info.major}.{sys.version_info.minor}")')
+      apt_install gcc libc6-dev "python${ver}-dev" || apt_install gcc libc6-dev python3-dev
+    fi
+  fi
+  if ! .venv/bin/python scripts/build_native.py --quiet; then
+    if [ "${WHEELSIM_NATIVE:-}" = "require" ]; then
+      echo "setup: WHEELSIM_NATIVE=require and the compiled hot path did not build" >&2
+      exit 1
+    fi
+    echo "setup: running the engine interpreted (about 2.4x slower); see .native/build.log" >&2
+  fi
 fi
 
 if [ "${1:-}" = "--browser" ]; then

@@ -11,14 +11,19 @@
 from __future__ import annotations
 
 import argparse
+import json
 import math
+import os
 import statistics
+import subprocess
+import sys
 from typing import Any
 
 from app.cli.errors import UsageError
 from app.cli.output import print_json, print_table, progress_bar
 from app.cli.simulate_cmd import check_duration
 from app.simulation import simulate
+from drivers.native import status as native_status
 from engine.params import SimParams, with_overrides
 from engine.rider_profile import load_rider
 from engine.scenario import builtin_scenario_names, load_scenario
@@ -44,6 +49,12 @@ def add_parser(sub: Any) -> None:
     s.add_argument("--repeat", type=int, default=3)
     s.add_argument("--scenario", default="mixed_course")
     s.add_argument("--rate", type=float, default=1000.0, metavar="HZ")
+    s.add_argument("--seed", type=int, default=0, help="first seed (run i uses seed + i)")
+    s.add_argument(
+        "--compare-interpreted",
+        action="store_true",
+        help="also time each run interpreted (WHEELSIM_NATIVE=0, in a child process), interleaved",
+    )
     s.add_argument("--json", action="store_true")
     s.set_defaults(func=run_sim)
     a = bsub.add_parser("api", help="API latency under concurrent clients, and the loop's jitter")
@@ -185,6 +196,25 @@ def run_fidelity(args: argparse.Namespace) -> int:
     return 0
 
 
+def _spread(values: list[float]) -> dict[str, float]:
+    return {"median": statistics.median(values), "min": min(values), "max": max(values)}
+
+
+def _interpreted_factor(args: argparse.Namespace, seed: int) -> float:
+    """The same run in a child process on the interpreted sources (drivers/native.py)."""
+    cmd = [sys.executable, "-m", "app.cli.main", "bench", "sim", "--json", "--repeat", "1"]
+    cmd += ["--minutes", repr(args.minutes), "--scenario", args.scenario]
+    cmd += ["--rate", repr(args.rate), "--seed", str(seed)]
+    env = dict(os.environ, WHEELSIM_NATIVE="0")
+    out = subprocess.run(cmd, env=env, capture_output=True, text=True, check=False)
+    if out.returncode != 0:
+        raise UsageError(f"bench sim: the interpreted run failed: {out.stderr.strip()[-300:]}")
+    figures = json.loads(out.stdout)
+    if figures["compiled"]["active"]:
+        raise UsageError("bench sim: the child run was not interpreted")
+    return float(figures["realtime_factor"]["median"])
+
+
 def run_sim(args: argparse.Namespace) -> int:
     if not 0.0 < args.minutes <= 240.0:
         raise UsageError(f"--minutes = {args.minutes:g} is out of range: allowed 0 to 240")
@@ -193,42 +223,54 @@ def run_sim(args: argparse.Namespace) -> int:
     scenario = load_scenario(args.scenario)
     rider = load_rider(scenario.default_rider)
     params = with_overrides(SimParams(), {"control.rate_hz": repr(args.rate)})
+    build = native_status()
     factors: list[float] = []
     walls: list[float] = []
     us_per_tick: list[float] = []
-    for seed in range(args.repeat):
+    interpreted: list[float] = []
+    for seed in range(args.seed, args.seed + args.repeat):
         res = simulate(params, scenario, rider, args.minutes * 60.0, seed=seed)
         factors.append(res.realtime_factor)
         walls.append(res.recording.wall_s)
         us_per_tick.append(1e6 * res.recording.wall_s / res.recording.ticks)
-    out = {
+        if args.compare_interpreted:
+            interpreted.append(_interpreted_factor(args, seed))
+    out: dict[str, Any] = {
         "scenario": args.scenario,
         "rate_hz": args.rate,
         "sim_s": args.minutes * 60.0,
         "repeat": args.repeat,
-        "realtime_factor": {
-            "median": statistics.median(factors),
-            "min": min(factors),
-            "max": max(factors),
-        },
-        "wall_s": {"median": statistics.median(walls), "min": min(walls), "max": max(walls)},
+        "compiled": build.to_dict(),
+        "realtime_factor": _spread(factors),
+        "wall_s": _spread(walls),
         "us_per_tick": {"median": statistics.median(us_per_tick), "min": min(us_per_tick)},
         "target_realtime_factor": 100.0,
         "ratio_to_target": statistics.median(factors) / 100.0,
     }
+    if interpreted:
+        ratios = [c / i for c, i in zip(factors, interpreted, strict=True)]
+        out["interpreted_realtime_factor"] = _spread(interpreted)
+        out["speedup_vs_interpreted"] = _spread(ratios)
     if args.json:
         print_json(out)
         return 0
+    rows: list[tuple[object, ...]] = [
+        ("real-time factor ×", out["realtime_factor"]["median"], min(factors), max(factors)),
+        ("loop wall time s", out["wall_s"]["median"], min(walls), max(walls)),
+        ("µs per tick", out["us_per_tick"]["median"], min(us_per_tick), max(us_per_tick)),
+        ("ratio to the 100× target", out["ratio_to_target"], "", ""),
+    ]
+    if interpreted:
+        spread = out["interpreted_realtime_factor"]
+        rows.append(("interpreted real-time ×", spread["median"], spread["min"], spread["max"]))
+        speedup = out["speedup_vs_interpreted"]
+        rows.append(("compiled / interpreted", speedup["median"], speedup["min"], speedup["max"]))
+    kind = "compiled (mypyc)" if build.active else f"interpreted: {build.detail}"
     print_table(
         f"Headless loop speed: {args.minutes:g} min of {args.scenario} at {args.rate:g} Hz, "
-        f"{args.repeat} runs",
+        f"{args.repeat} runs, {kind}",
         ["figure", "median", "min", "max"],
-        [
-            ("real-time factor ×", out["realtime_factor"]["median"], min(factors), max(factors)),
-            ("loop wall time s", out["wall_s"]["median"], min(walls), max(walls)),
-            ("µs per tick", out["us_per_tick"]["median"], min(us_per_tick), max(us_per_tick)),
-            ("ratio to the 100× target", out["ratio_to_target"], "", ""),
-        ],
+        rows,
     )
     return 0
 

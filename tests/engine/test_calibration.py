@@ -113,16 +113,21 @@ def test_ripple_the_drive_reports_is_accounted_for() -> None:
 
 
 def test_reaches_the_sweep_speed_and_reverses() -> None:
-    driver = SimRigDriver(SimRigConfig(seed=1))
-    speeds: list[float] = []
-    original_read = driver.read
+    class SpeedLog(RecordingDriver):
+        """Logs the true left rim speed at every read (a wrapper: the compiled driver's
+        methods cannot be replaced on the instance)."""
 
-    def read(t_s: float) -> RigSensors:
-        speeds.append(driver.wheel_speed_mps[0])
-        return original_read(t_s)
+        def __init__(self, inner: SimRigDriver) -> None:
+            super().__init__(inner)
+            self.speeds: list[float] = []
 
-    driver.read = read  # type: ignore[method-assign]
-    run_calibration(driver, RIG, WHEEL_RADIUS_M)
+        def read(self, t_s: float) -> RigSensors:
+            self.speeds.append(self.inner.wheel_speed_mps[0])
+            return self.inner.read(t_s)
+
+    rec = SpeedLog(SimRigDriver(SimRigConfig(seed=1)))
+    run_calibration(rec, RIG, WHEEL_RADIUS_M)
+    speeds = rec.speeds
     assert 2.5 <= max(speeds) < 2.6
     assert -0.9 < min(speeds) <= -0.8
     assert abs(speeds[-1]) < 0.05

@@ -9,6 +9,7 @@ from fastapi import APIRouter
 from sqlalchemy import text
 
 from app.api.deps import ServicesDep
+from drivers.native import status as native_status
 
 router = APIRouter(prefix="/api", tags=["health"])
 
@@ -52,4 +53,7 @@ def health(services: ServicesDep) -> dict[str, Any]:
         "database": database,
         "recorder": recorder,
         "viewer": services.extras.get("viewer_url"),
+        # Whether the tick's modules run compiled (drivers/native.py); the engine process
+        # starts from the same sources and environment, so it decides the same.
+        "compiled": native_status().to_dict(),
     }
