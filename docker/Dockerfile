@@ -8,5 +8,11 @@ COPY pyproject.toml constraints.txt README.md ./
 COPY app ./app
 COPY engine ./engine
 COPY drivers ./drivers
-RUN pip install --no-cache-dir -c constraints.txt .
+COPY scripts ./scripts
+# Installed in place (editable) so the compiled hot path in /opt/wheelsim/.native sits
+# beside the packages it was built from (drivers/native.py); gcc only for that build.
+RUN apt-get update && apt-get install -y --no-install-recommends gcc libc6-dev \
+ && pip install --no-cache-dir -c constraints.txt -e . mypy setuptools \
+ && python scripts/build_native.py \
+ && apt-get purge -y gcc libc6-dev && apt-get autoremove -y && rm -rf /var/lib/apt/lists/*
 CMD ["wheelsim", "demo"]
