@@ -35,7 +35,7 @@ from urllib.parse import urlsplit
 
 import httpx
 import numpy as np
-from playwright.sync_api import Browser, Playwright, WebSocket, sync_playwright
+from playwright.sync_api import Browser, Frame, Page, Playwright, WebSocket, sync_playwright
 from playwright.sync_api import Error as PlaywrightError
 
 from app.bench_api_client import patient_body
@@ -119,12 +119,11 @@ MEASURE_JS = """async (seconds) => {
 }"""
 
 
-# Runs in the page: the embedded 3-D view as it is now (viser's test hooks on its window:
-# three.js' renderer counters and scene, the chair's node; the live page's cap and the
-# WebGL renderer it found).
+# Runs in the 3-D view's frame (another site by default, so Playwright evaluates it there,
+# not through the page): viser's test hooks on its window — three.js' renderer counters
+# and scene, the chair's node — and the cap the live page put on it, if it could.
 VIEWER_JS = """() => {
-  const w = document.getElementById("viewer-frame").contentWindow;
-  const hooks = w && w.__viserTestpoints, mutable = w && w.__viserMutable;
+  const hooks = window.__viserTestpoints, mutable = window.__viserMutable;
   if (!hooks || !mutable || !mutable.scene || !mutable.canvas) return null;
   let shadowLights = 0;
   mutable.scene.traverse((o) => { if (o.isLight && o.castShadow) shadowLights += 1; });
@@ -132,10 +131,37 @@ VIEWER_JS = """() => {
   const c = mutable.canvas;
   return { at: performance.now(), frames: hooks.rendererInfo.render.frame,
            canvasPx: [c.width, c.height], cssPx: [c.clientWidth, c.clientHeight],
-           dpr: w.devicePixelRatio, capHz: w.__wheelsimFrameCap ? w.__wheelsimFrameCap.hz : null,
-           renderer: document.getElementById("viewer").dataset.webglRenderer || "",
+           dpr: window.devicePixelRatio,
+           capHz: window.__wheelsimFrameCap ? window.__wheelsimFrameCap.hz : null,
            shadowLights, chair: node ? [node.position.x, node.position.y, node.position.z] : null };
 }"""
+# Runs in the page: how it embedded the view (the WebGL renderer it found, cross-site).
+EMBED_JS = """() => {
+  const box = document.getElementById("viewer");
+  return { renderer: box.dataset.webglRenderer || "", crossSite: box.dataset.crossSite === "true",
+           src: document.getElementById("viewer-frame").getAttribute("src") };
+}"""
+
+
+def _view_frame(page: Page) -> Frame | None:
+    for frame in page.frames:
+        if frame is not page.main_frame and "/viewer/" in frame.url:
+            return frame
+    return None
+
+
+def _view_state(page: Page) -> dict[str, Any] | None:
+    frame = _view_frame(page)
+    state = frame.evaluate(VIEWER_JS) if frame is not None else None
+    if state is None:
+        return None
+    return {**state, **page.evaluate(EMBED_JS)}
+
+
+def _socket_path(url: str) -> str:
+    """``/viewer/t/<ticket>`` (the cross-site frame's socket) counts as ``/viewer``."""
+    path = urlsplit(url).path.rstrip("/")
+    return "/viewer" if path.startswith("/viewer/t/") else path
 
 
 @dataclass(frozen=True)
@@ -222,7 +248,7 @@ def _measure_page(
         received = {"/viewer": 0, "/api/live": 0}  # WebSocket messages, as the network saw
 
         def on_socket(ws: WebSocket) -> None:
-            path = urlsplit(ws.url).path.rstrip("/")
+            path = _socket_path(ws.url)
             if path in received:
                 ws.on(
                     "framereceived", lambda _payload: received.__setitem__(path, received[path] + 1)
@@ -247,9 +273,9 @@ def _measure_page(
         page.wait_for_timeout(1e3 * WARMUP_S)
         window = start_window()
         before = dict(received)
-        view0 = page.evaluate(VIEWER_JS) if viewer else None
+        view0 = _view_state(page) if viewer else None
         raw = page.evaluate(MEASURE_JS, cfg.seconds)
-        view1 = page.evaluate(VIEWER_JS) if viewer else None
+        view1 = _view_state(page) if viewer else None
         counts = {k: v - before[k] for k, v in received.items()}
     finally:
         context.close()
@@ -270,6 +296,8 @@ def _view(v0: dict[str, Any], v1: dict[str, Any]) -> dict[str, Any]:
         "device_pixel_ratio": v1["dpr"],
         "frame_cap_hz": v1["capHz"],
         "webgl_renderer": v1["renderer"],
+        "cross_site": v1["crossSite"],
+        "frame_src_origin": urlsplit(v1["src"]).netloc or "(same origin)",
         "shadow_casting_lights": v1["shadowLights"],
         "frames_per_s": (v1["frames"] - v0["frames"]) / ((v1["at"] - v0["at"]) / 1e3),
         "chair_moved_m": moved,
@@ -420,6 +448,7 @@ def report_rows(out: dict[str, Any]) -> list[tuple[Any, ...]]:
         ("live messages per s reaching the page", *page(lambda r: r["live_messages_per_s"])),
         ("live samples into the plot buffers per s", *page(lambda r: r["live_samples_per_s"])),
         ("3-D view messages per s (browser)", *page(lambda r: r["viewer_messages_per_s"])),
+        ("3-D view embedded from", *view(lambda v: v["frame_src_origin"])),
         ("3-D view canvas px", *view(canvas)),
         ("3-D view frame cap / shadow-casting lights", *view(config)),
         ("3-D view frames rendered per s", *view(lambda v: v["frames_per_s"])),

@@ -8,6 +8,7 @@ the server binds to loopback, and the database lives in the user's own data dire
 from __future__ import annotations
 
 import os
+import re
 from pathlib import Path
 from typing import Literal
 
@@ -48,9 +49,26 @@ class Settings(BaseSettings):
     """Quick start: a demo patient and a virtual-rider session that starts at once."""
     viewer_port: int = Field(0, ge=0, le=65535)
     """0 picks a free port."""
+    viewer_origin: str = "auto"
+    """Where the live page embeds the 3-D view from: ``auto`` (the other loopback name when
+    the page is on 127.0.0.1 or localhost, so the frame is another site with its own
+    browser process; else the page's own origin), ``same``, or an origin such as
+    ``https://view.clinic.example`` that reaches this same app (for a deployment)."""
     viewer_shadows: bool = False
     """The 3-D view's light casts shadows: worth it with a GPU; without one (software
     WebGL) its shadow maps cost every browser showing the view most of a frame."""
+
+    @field_validator("viewer_origin")
+    @classmethod
+    def _viewer_origin(cls, value: str) -> str:
+        value = value.strip()
+        if value in ("auto", "same"):
+            return value
+        if not re.fullmatch(r"https?://[A-Za-z0-9.-]+(:[0-9]{1,5})?", value):
+            raise ValueError(
+                "viewer_origin must be auto, same or an origin like https://view.example:8443"
+            )
+        return value
 
     @field_validator("host")
     @classmethod

@@ -34,6 +34,20 @@ export function watchFrameForEstop(frame) {
     }
   };
   frame.addEventListener("load", attach);
+  // A frame from another site (the 3-D view in its own browser process) cannot be
+  // listened to: its page posts the Escape key instead (ESTOP_BRIDGE in
+  // app/api/routes/viewer_proxy.py). Only our frame, only from the origin it was loaded from.
+  window.addEventListener("message", (event) => {
+    if (event.source !== frame.contentWindow || !event.data || event.data.type !== "wheelsim-estop-key") return;
+    let origin = "";
+    try {
+      origin = new URL(frame.src, location.href).origin;
+    } catch {
+      return;
+    }
+    if (event.origin !== origin) return;
+    pressEstop("Escape key");
+  });
 }
 
 function onKey(event) {

@@ -114,7 +114,8 @@ def test_clinician_walks_a_session_from_sign_in_to_history(
     viewer_messages: list[int] = []
 
     def on_socket(ws: WebSocket) -> None:
-        if urlsplit(ws.url).path.rstrip("/") == "/viewer":
+        path = urlsplit(ws.url).path.rstrip("/")
+        if path == "/viewer" or re.fullmatch(r"/viewer/t/[^/]+", path):
             ws.on("framereceived", lambda _payload: viewer_messages.append(1))
 
     page.on("websocket", on_socket)
@@ -184,7 +185,13 @@ def test_clinician_walks_a_session_from_sign_in_to_history(
         expect(page.get_by_test_id("session-samples")).not_to_have_text(re.compile(r"^(–|0)$"))
 
     with tab.step("3d-view-connected"):
-        expect(page.get_by_test_id("viewer-frame")).to_have_attribute("src", "/viewer/")
+        # The page is on 127.0.0.1: the view comes from localhost, another site (its own
+        # browser process), signed in by the ticket in its path (no cookie goes there).
+        port = urlsplit(page.url).port
+        expect(page.get_by_test_id("viewer-frame")).to_have_attribute(
+            "src", re.compile(rf"^http://localhost:{port}/viewer/t/s\d+\.[A-Za-z0-9_-]{{43}}/$")
+        )
+        expect(page.get_by_test_id("viewer")).to_have_attribute("data-cross-site", "true")
         frame = page.frame_locator("[data-testid=viewer-frame]")
         expect(frame.locator("canvas").first).to_be_attached(timeout=30_000)
         deadline = time.monotonic() + 30.0
@@ -194,7 +201,8 @@ def test_clinician_walks_a_session_from_sign_in_to_history(
 
     with tab.step("estop-escape-in-3d-view"):
         engine.wait("running")
-        frame.locator("body").press("Escape")  # the keyboard focus inside the frame
+        # The keyboard focus inside the other site's frame: its page posts the key to ours.
+        frame.locator("body").press("Escape")
         expect_estop_shown(page, "Escape key")
 
     with tab.step("estop-cleared"):

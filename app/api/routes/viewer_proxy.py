@@ -15,6 +15,15 @@ both ways until either side closes (its close code is passed on: viser refuses a
 of another version with 1002); a sign-out closes it with 4401 within ``RECHECK_S``, as
 ``/api/live``. A WebSocket from another origin is refused (the cookie is SameSite=Strict
 already; this also covers a bearer token pasted into a hostile page).
+
+The live page embeds the view from ``GET /api/viewer/embed``: by default (``viewer_origin``
+``auto``) from the *other* loopback name — ``localhost`` for a page on ``127.0.0.1`` and
+the reverse — so the frame is another site, which Chromium renders in its own process;
+with no GPU that is what keeps the page's plots smooth (README, *Dashboard*). That frame
+has no cookies: it signs in with a ticket in its path, ``/viewer/t/<ticket>/…``
+(:mod:`app.security.viewer_ticket`), for HTTP and WebSocket alike. Its page gets a few
+lines that pass the Escape key to the live page (``postMessage``), so the E-STOP key works
+with the keyboard focus in the view, as it does in a same-origin frame.
 """
 
 from __future__ import annotations
@@ -35,10 +44,11 @@ from websockets.asyncio.client import ClientConnection, connect
 from websockets.exceptions import ConnectionClosed, InvalidHandshake
 from websockets.typing import Subprotocol
 
-from app.api.deps import CurrentUser, ServicesDep
+from app.api.deps import CurrentUser, PrincipalDep, ServicesDep
 from app.api.routes.live import RECHECK_S, still_signed_in
 from app.schemas.common import PathId
 from app.security.auth import Principal, resolve_principal
+from app.security.viewer_ticket import ViewerTickets
 from app.services.container import Services
 
 router = APIRouter()
@@ -62,8 +72,37 @@ class ReplayStarted(BaseModel):
     speed: float = Field(description="playback speed [×]")
 
 
-def _principal(conn: HTTPConnection, services: Services) -> Principal | None:
+TICKET_PREFIX = "t/"
+# Added to the view's page when it is served under a ticket (another site): the Escape key
+# inside the frame reaches the live page's E-STOP, as a same-origin frame's does directly.
+ESTOP_BRIDGE = (
+    b"<script>addEventListener('keydown',function(e){if(e.key==='Escape'&&!e.repeat)"
+    b"{parent.postMessage({type:'wheelsim-estop-key'},'*');}},true);</script>"
+)
+
+
+def tickets(services: Services) -> ViewerTickets:
+    found = services.extras.get("viewer_tickets")
+    if not isinstance(found, ViewerTickets):
+        found = services.extras["viewer_tickets"] = ViewerTickets()
+    return found
+
+
+def _split_ticket(path: str) -> tuple[str | None, str]:
+    """``t/<ticket>/rest`` → (ticket, rest); any other path → (None, path)."""
+    if not path.startswith(TICKET_PREFIX):
+        return None, path
+    ticket, _, rest = path[len(TICKET_PREFIX) :].partition("/")
+    return ticket, rest
+
+
+def _principal(
+    conn: HTTPConnection, services: Services, ticket: str | None = None
+) -> Principal | None:
     with services.session_factory() as db:
+        if ticket is not None:
+            idle_s = services.settings.idle_logoff_s
+            return tickets(services).resolve(db, ticket, idle_s)
         return resolve_principal(cast(Request, conn), db)
 
 
@@ -82,14 +121,19 @@ async def viewer_root(request: Request) -> Response:
 @router.api_route(f"{PREFIX}/{{path:path}}", methods=["GET", "HEAD"], include_in_schema=False)
 async def viewer_http(request: Request, path: str) -> Response:
     services: Services = request.app.state.services
-    if await run_in_threadpool(_principal, request, services) is None:
+    ticket, path = _split_ticket(path)
+    if await run_in_threadpool(_principal, request, services, ticket) is None:
+        if ticket is not None:
+            return JSONResponse({"detail": "this 3-D view link has expired"}, 401)
         if "text/html" in request.headers.get("accept", ""):
             return RedirectResponse("/", status_code=303)  # the sign-in page
         return JSONResponse({"detail": "not signed in"}, 401, {"WWW-Authenticate": "Bearer"})
     port = _upstream_port(services)
     if port is None:
         return JSONResponse({"detail": "the 3-D view is not running"}, 503)
-    headers = {"accept-encoding": request.headers.get("accept-encoding", "identity")}
+    page = ticket is not None and path in ("", "index.html")
+    encoding = "identity" if page else request.headers.get("accept-encoding", "identity")
+    headers = {"accept-encoding": encoding}
     url = f"http://127.0.0.1:{port}/{path}"  # always GET: viser's server answers no HEAD
     try:
         async with httpx.AsyncClient(timeout=UPSTREAM_TIMEOUT_S) as http:
@@ -103,6 +147,10 @@ async def viewer_http(request: Request, path: str) -> Response:
         return JSONResponse({"detail": f"the 3-D view did not answer: {exc}"}, 502)
     passed = {k: v for k, v in upstream.headers.items() if k.lower() in PASSED_HEADERS}
     passed["cache-control"] = "private, no-cache"
+    if page and upstream.status_code == 200 and b"</head>" in body:
+        body = body.replace(b"</head>", ESTOP_BRIDGE + b"</head>", 1)
+        passed.pop("content-length", None)
+        passed.pop("content-encoding", None)
     return Response(body, upstream.status_code, passed)
 
 
@@ -126,7 +174,8 @@ async def viewer_ws(ws: WebSocket) -> None:
     services: Services = ws.app.state.services
     if _cross_origin(ws):
         return await _refuse(ws, 403, "cross-origin WebSocket refused")
-    principal = await run_in_threadpool(_principal, ws, services)
+    ticket, _ = _split_ticket(str(ws.path_params.get("path", "")))
+    principal = await run_in_threadpool(_principal, ws, services, ticket)
     if principal is None:
         return await _refuse(ws, 401, "not signed in")
     port = _upstream_port(services)
@@ -184,6 +233,52 @@ async def _relay(ws: WebSocket, upstream: ClientConnection, signed_in: Callable[
     if tasks[0] not in done:  # viser closed, or the login ended: tell the browser why
         with contextlib.suppress(Exception):
             await ws.close(code=code if code != 1006 else 1011, reason=reason)
+
+
+# -- the embedded view's address ----------------------------------------------------------
+class ViewerEmbed(BaseModel):
+    """Where the live page loads its embedded 3-D view from."""
+
+    url: str = Field(description="the frame's address: absolute when on another site")
+    cross_site: bool = Field(description="served from another site (its own browser process)")
+
+
+LOOPBACK_TWIN = {"127.0.0.1": "localhost", "localhost": "127.0.0.1"}
+
+
+def embed_origin(setting: str, scheme: str, host_header: str) -> str | None:
+    """The origin to embed the view from, or None for the page's own (same-origin).
+
+    ``setting`` is ``viewer_origin``: ``same``, ``auto`` (the other loopback name when the
+    page is on one: another site, nothing to configure), or an origin such as
+    ``https://view.clinic.example`` (a second name for this same app, for a deployment).
+    """
+    if setting == "same":
+        return None
+    if setting != "auto":
+        return setting
+    host, sep, port = host_header.rpartition(":")
+    if not sep or not port.isdigit():
+        host, port = host_header, ""
+    twin = LOOPBACK_TWIN.get(host.lower())
+    if twin is None:
+        return None
+    return f"{scheme}://{twin}" + (f":{port}" if port else "")
+
+
+@router.get("/api/viewer/embed", tags=["viewer"], response_model=ViewerEmbed)
+async def viewer_embed(
+    request: Request, principal: PrincipalDep, services: ServicesDep
+) -> ViewerEmbed:
+    """The embedded 3-D view's URL for this login: on another site with a ticket (see the
+    module docstring), or ``/viewer/`` on this one (``viewer_origin`` = ``same``)."""
+    origin = embed_origin(
+        services.settings.viewer_origin, request.url.scheme, request.headers.get("host", "")
+    )
+    if origin is None:
+        return ViewerEmbed(url=f"{PREFIX}/", cross_site=False)
+    ticket = tickets(services).mint(principal)
+    return ViewerEmbed(url=f"{origin}{PREFIX}/{TICKET_PREFIX}{ticket}/", cross_site=True)
 
 
 # -- replay ---------------------------------------------------------------------------------

@@ -131,15 +131,17 @@ const VIEWER_PREF = "wheelsim.viewer";
 export const SOFTWARE_VIEW_HZ = 4;
 
 /**
- * The 3-D view, embedded from /viewer/. The frame is same-origin, so it shares the page's
- * main thread with the plots: without a GPU it draws at most SOFTWARE_VIEW_HZ frames a
- * second here (viser itself stops drawing while the frame is scrolled out of sight or the
- * tab is hidden). It can be switched off (remembered on this device, or `?viewer=off` in
- * the page's address).
+ * The 3-D view, embedded from the address GET /api/viewer/embed gives: by default from the
+ * other loopback name (127.0.0.1 ↔ localhost), so the frame is another site and Chromium
+ * renders it in its own process, off the plots' main thread. When it is same-origin
+ * (viewer_origin = same, or no twin name) it shares that thread: without a GPU it then
+ * draws at most SOFTWARE_VIEW_HZ frames a second (viser itself stops drawing while the
+ * frame is scrolled out of sight or the tab is hidden). It can be switched off (remembered
+ * on this device, or `?viewer=off` in the page's address).
  */
 export function viewerPanel(query) {
   const wanted = query.get("viewer") ? query.get("viewer") !== "off" : localStorage.getItem(VIEWER_PREF) !== "off";
-  const frame = h("iframe", { src: wanted ? "/viewer/" : "about:blank", id: "viewer-frame", "data-testid": "viewer-frame", title: "3-D view of the rig and the route" });
+  const frame = h("iframe", { src: "about:blank", id: "viewer-frame", "data-testid": "viewer-frame", title: "3-D view of the rig and the route" });
   const note = h("p", { class: "viewer-note", id: "viewer-note", hidden: true, role: "status" });
   const toggle = h("input", { type: "checkbox", id: "viewer-toggle", "data-testid": "viewer-toggle", checked: wanted });
   watchFrameForEstop(frame);
@@ -167,7 +169,17 @@ export function viewerPanel(query) {
       return;
     }
     note.hidden = true;
-    if (frame.getAttribute("src") !== "/viewer/") frame.src = "/viewer/";
+    // From another site when the server says so (its own browser process: without a GPU a
+    // same-origin frame's WebGL is composited on this page's thread and starves the plots).
+    api("GET", "/api/viewer/embed").then((embed) => {
+      if (!toggle.checked) return;
+      const box = el.querySelector("#viewer");
+      box.dataset.crossSite = String(embed.cross_site);
+      if (embed.cross_site) box.dataset.frameCapHz = "0"; // its frames are not ours to cap
+      if (frame.getAttribute("src") !== embed.url) frame.src = embed.url;
+    }).catch(() => {
+      if (toggle.checked && frame.getAttribute("src") !== "/viewer/") frame.src = "/viewer/";
+    });
     fetch("/viewer/", { credentials: "same-origin" }).then((r) => {
       if (!r.ok) {
         note.textContent = `The 3-D view is not available yet (/viewer/ answers ${r.status}).`;
