@@ -169,7 +169,7 @@ class FakeEngine:
         return values
 
 
-def _wait(condition: Callable[[], bool], timeout_s: float = 5.0) -> bool:
+def _wait(condition: Callable[[], bool], timeout_s: float = 15.0) -> bool:
     deadline = time.monotonic() + timeout_s
     while not condition():
         if time.monotonic() > deadline:

@@ -17,7 +17,7 @@ from pydantic import ValidationError
 from starlette.testclient import WebSocketDenialResponse
 from starlette.websockets import WebSocketDisconnect
 
-from app.api.routes.viewer_proxy import ESTOP_BRIDGE, embed_origin
+from app.api.routes.viewer_proxy import ESTOP_BRIDGE, FRAME_CAP, embed_origin
 from app.security.auth import Principal
 from app.security.viewer_ticket import ViewerTickets
 from app.settings import Settings
@@ -110,6 +110,7 @@ def test_the_frame_signs_in_with_its_ticket_alone(
     assert page.status_code == 200, page.text
     assert "<title>Viser</title>" in page.text
     assert ESTOP_BRIDGE.decode() in page.text  # Escape in the frame reaches the E-STOP
+    assert FRAME_CAP.decode() in page.text  # and it caps its own frames without a GPU
     assert client.get("/viewer/", headers={"Accept": "application/json"}).status_code == 401
     tampered = path[:-3] + ("A" if path[-3] != "A" else "B") + "/"
     assert client.get(tampered).status_code == 401

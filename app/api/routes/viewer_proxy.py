@@ -79,6 +79,15 @@ ESTOP_BRIDGE = (
     b"<script>addEventListener('keydown',function(e){if(e.key==='Escape'&&!e.repeat)"
     b"{parent.postMessage({type:'wheelsim-estop-key'},'*');}},true);</script>"
 )
+# And the frame caps itself, as the live page caps a same-origin frame: in its own process
+# it no longer blocks the page's thread, but without a GPU every frame it draws is still
+# software WebGL in the browser's one GPU process, which composites the page's frames too.
+SOFTWARE_VIEW_HZ = 4
+FRAME_CAP = (
+    b'<script type="module">import{capAnimationFrames,isSoftwareRenderer,webglRenderer}'
+    b'from"/ui/js/frame-cap.js";if(isSoftwareRenderer(webglRenderer()))'
+    b"capAnimationFrames(window,%d);</script>" % SOFTWARE_VIEW_HZ
+)
 
 
 def tickets(services: Services) -> ViewerTickets:
@@ -148,7 +157,7 @@ async def viewer_http(request: Request, path: str) -> Response:
     passed = {k: v for k, v in upstream.headers.items() if k.lower() in PASSED_HEADERS}
     passed["cache-control"] = "private, no-cache"
     if page and upstream.status_code == 200 and b"</head>" in body:
-        body = body.replace(b"</head>", ESTOP_BRIDGE + b"</head>", 1)
+        body = body.replace(b"</head>", ESTOP_BRIDGE + FRAME_CAP + b"</head>", 1)
         passed.pop("content-length", None)
         passed.pop("content-encoding", None)
     return Response(body, upstream.status_code, passed)
