@@ -77,7 +77,11 @@ class ServerUnderTest:
         self.base_url = f"http://127.0.0.1:{self.port}"
         self.log_path = data_dir / "server.log"
         root = str(Path(__file__).resolve().parents[1])
-        env = {k: v for k, v in os.environ.items() if not k.upper().startswith("WHEELSIM_")}
+        env = {
+            k: v
+            for k, v in os.environ.items()
+            if not k.upper().startswith("WHEELSIM_") or k == "WHEELSIM_NATIVE"  # CI's require
+        }
         env["PYTHONPATH"] = os.pathsep.join(p for p in (root, env.get("PYTHONPATH")) if p)
         cmd = [sys.executable, "-m", "app.cli.main", "serve", "--rig", "sim"]
         cmd += [] if viewer else ["--no-viewer"]

@@ -502,7 +502,7 @@ def run_board_fault(s: Session, fault: str) -> FaultRow:
     s.watch.wait(0.1)  # the samples after the fault: torque must stay at zero
     row = _fault_row(fault, s, inj, BOUND_MS[fault])
     if fault in ("silent", "link_drop", "estop"):
-        snap = _board(s).call("wait_motors_off", 0.5)
+        snap = _board(s).call("wait_motors_off", 1.0)  # link_drop lasts 0.3 s
         if snap["t_ns"] is None:
             row.ok = False
             row.notes.append("the board's own drives stayed on")

@@ -103,7 +103,11 @@ def check_build(root: Path) -> tuple[NativeStatus, dict[str, Path]]:
         src = root / rel
         if not src.is_file():
             return NativeStatus(False, f"stale: {rel} is gone since the build"), {}
-        if sha256_file(src) != digest:
+        try:
+            current = sha256_file(src)
+        except OSError as exc:
+            return NativeStatus(False, f"stale: {rel} unreadable ({exc})"), {}
+        if current != digest:
             return NativeStatus(False, f"stale: {rel} changed since the build"), {}
     files: dict[str, Path] = {}
     for name, rel in compiled.items():
@@ -117,6 +121,22 @@ def check_build(root: Path) -> tuple[NativeStatus, dict[str, Path]]:
 
 
 _status: NativeStatus | None = None
+
+
+def _load_library(finder: _CompiledFinder, status: NativeStatus) -> NativeStatus:
+    """Load the build's shared library now, so a file that will not load (another ABI, a
+    truncated or half-rebuilt file) means interpreted code, not a failed import later."""
+    library = next((name for name in finder.files if name.endswith("__mypyc")), None)
+    if library is None:
+        sys.meta_path.remove(finder)
+        return NativeStatus(False, "incomplete build: no shared library in the manifest")
+    try:
+        importlib.import_module(library)
+    except (ImportError, OSError) as exc:
+        sys.meta_path.remove(finder)
+        sys.modules.pop(library, None)
+        return NativeStatus(False, f"the compiled library does not load ({exc})")
+    return status
 
 
 def install() -> NativeStatus:
@@ -135,9 +155,13 @@ def install() -> NativeStatus:
         # __init__, but a mix must never load).
         status = NativeStatus(False, f"not used: {loaded[0]} was imported interpreted first")
     if status.active:
-        sys.meta_path.insert(0, _CompiledFinder(files))
-    elif mode == "require":
-        raise NativeUnavailable(f"{ENV_VAR}=require, but the compiled build is {status.detail}")
+        finder = _CompiledFinder(files)
+        sys.meta_path.insert(0, finder)
+        status = _load_library(finder, status)
+    if not status.active and mode == "require":
+        raise NativeUnavailable(
+            f"{ENV_VAR}=require, but the compiled build cannot be used: {status.detail}"
+        )
     _status = status
     return status
 

@@ -111,6 +111,8 @@ class HapticRenderer:
         self._lagged_right_n = 0.0
         self.target_left_mps = 0.0
         self.target_right_mps = 0.0
+        self._seq = -1  # the rig's sample counter at the last tick (stale when unchanged)
+        self.stale_samples = 0
         self.pushing_left = False
         self.pushing_right = False
 
@@ -155,6 +157,7 @@ class HapticRenderer:
         self._lagged_right_n = sensors.motor_right_torque_nm * self._force_per_torque
         self.target_left_mps = left
         self.target_right_mps = right
+        self._seq = sensors.seq
 
     def update(self, sensors: RigSensors) -> RigCommand:
         """One tick: returns the motor torques to hold until the next tick."""
@@ -170,14 +173,23 @@ class HapticRenderer:
         d_r = self._lagged_right_n - cmd_r
         end_l = cmd_l + d_l * decay
         end_r = cmd_r + d_r * decay
-        f_left = cmd_l + d_l * avg + (sensors.motor_left_torque_nm * fpt - end_l)
-        f_right = cmd_r + d_r * avg + (sensors.motor_right_torque_nm * fpt - end_r)
+        f_left = cmd_l + d_l * avg
+        f_right = cmd_r + d_r * avg
         self._lagged_left_n = end_l
         self._lagged_right_n = end_r
         obs_l = self.obs_left
         obs_r = self.obs_right
-        obs_l.update(sensors.encoder_left_counts * self._step_m, f_left)
-        obs_r.update(sensors.encoder_right_counts * self._step_m, f_right)
+        if sensors.seq != self._seq:
+            f_left += sensors.motor_left_torque_nm * fpt - end_l
+            f_right += sensors.motor_right_torque_nm * fpt - end_r
+            obs_l.update(sensors.encoder_left_counts * self._step_m, f_left)
+            obs_r.update(sensors.encoder_right_counts * self._step_m, f_right)
+        else:  # no new reading this period (a lost or late frame): the model alone, for
+            # the encoder and for the drive's reported torque (the old one is stale too)
+            obs_l.predict(f_left)
+            obs_r.predict(f_right)
+            self.stale_samples += 1
+        self._seq = sensors.seq
         if self.mode == "admittance":
             u_left, u_right = self._admittance(obs_l, obs_r)
         else:

@@ -96,6 +96,22 @@ class RimForceObserver:
         self.hand_force_rate_nps = rate + self._l_rate * innovation
         self.impulse_force_n = f + 0.5 * dt * rate + self._m_l_vel_dt * innovation
 
+    def predict(self, motor_force_n: float) -> None:
+        """A period with no new encoder reading (the rig's sample is stale: a lost or late
+        frame): advance the estimate by the model alone, as :meth:`update` with zero
+        innovation. Taking the old position as a measurement instead would read as the rim
+        stopping dead, then jumping: a force spike the virtual chair and the user feel."""
+        dt = self._dt
+        v = self.speed_mps
+        f = self.hand_force_n
+        rate = self.hand_force_rate_nps
+        friction = self._coulomb * math.tanh(v / FRICTION_SMOOTHING_MPS) + self._viscous * v
+        acc = (f + motor_force_n - friction) * self._inv_m
+        self.position_m += dt * v + 0.5 * dt * dt * acc + self._c_pr * rate
+        self.speed_mps = v + dt * acc + self._c_vr * rate
+        self.hand_force_n = f + dt * rate
+        self.impulse_force_n = f + 0.5 * dt * rate
+
     @property
     def accel_mps2(self) -> float:
         """Estimated rim acceleration without the motor: F_hand/m − friction (for paper mode)."""

@@ -56,7 +56,7 @@ def project_imports(path: Path) -> set[str]:
     """Project modules (engine.*, drivers.*) that ``path`` imports at module level, and
     their packages (imports inside functions open other backends lazily: not hashed)."""
     found: set[str] = set()
-    for node in ast.parse(path.read_text(encoding="utf-8")).body:
+    for node in _module_level(ast.parse(path.read_text(encoding="utf-8")).body):
         names: list[str] = []
         if isinstance(node, ast.Import):
             names = [alias.name for alias in node.names]
@@ -67,6 +67,22 @@ def project_imports(path: Path) -> set[str]:
                 parts = name.split(".")
                 found.update(".".join(parts[:i]) for i in range(1, len(parts) + 1))
     return found
+
+
+def _module_level(body: list[ast.stmt]) -> list[ast.stmt]:
+    """Statements run at import: the module's own, and those inside its if/try blocks
+    (``if TYPE_CHECKING:``, optional imports), not function or class bodies."""
+    out: list[ast.stmt] = []
+    for node in body:
+        out.append(node)
+        if isinstance(node, ast.If):
+            out += _module_level(node.body) + _module_level(node.orelse)
+        elif isinstance(node, ast.Try):
+            out += _module_level(node.body) + _module_level(node.orelse)
+            out += _module_level(node.finalbody)
+            for handler in node.handlers:
+                out += _module_level(handler.body)
+    return out
 
 
 def hashed_sources() -> list[str]:
@@ -106,7 +122,7 @@ def build() -> int:
         "from setuptools import setup\n"
         "from mypyc.build import mypycify\n"
         f"setup(name='wheelsim-native', ext_modules=mypycify({list(COMPILED)!r},"
-        f" opt_level='3', group_name={GROUP!r}),"
+        f" opt_level='3', group_name={GROUP!r}, target_dir='.native/build'),"
         " script_args=['build_ext', '--build-lib', '.native/lib',"
         " '--build-temp', '.native/build'])\n"
     )
@@ -133,6 +149,10 @@ def build() -> int:
         if not (NATIVE / rel).is_file():
             print(f"build_native: the build did not produce {rel} ({name})", file=sys.stderr)
             return 1
+    changed = [rel for rel in sources if sha256_file(ROOT / rel) != digests[rel]]
+    if changed:
+        print(f"build_native: {changed[0]} changed during the build; run it again", file=sys.stderr)
+        return 1
     # Only the compiled files are needed at run time; the C sources and objects are not.
     shutil.rmtree(NATIVE / "build", ignore_errors=True)
     manifest = {

@@ -61,7 +61,8 @@ if [ "${WHEELSIM_NATIVE:-}" != "0" ]; then
   if ! command -v cc >/dev/null 2>&1 || [ ! -f "$headers/Python.h" ]; then
     if [ "$(id -u)" -eq 0 ] && command -v apt-get >/dev/null 2>&1; then
       ver=$(.venv/bin/python -c 'import sys; print(f"{sys.version_info.major}.{sys.version_info.minor}")')
-      apt_install gcc libc6-dev "python${ver}-dev" || apt_install gcc libc6-dev python3-dev
+      apt_install gcc libc6-dev "python${ver}-dev" || apt_install gcc libc6-dev python3-dev \
+        || echo "setup: could not install a C compiler and Python's headers" >&2
     fi
   fi
   if ! .venv/bin/python scripts/build_native.py --quiet; then

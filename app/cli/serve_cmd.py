@@ -9,6 +9,7 @@ current schema (``wheelsim db upgrade``) and users exist (``wheelsim user add``)
 from __future__ import annotations
 
 import argparse
+import logging
 import sys
 from pathlib import Path
 from typing import Any
@@ -93,5 +94,8 @@ def run(args: argparse.Namespace) -> int:
         app, host=settings.host, port=settings.port, workers=1, log_level="info", lifespan="on"
     )
     server = uvicorn.Server(config)
+    from app.api.routes.viewer_proxy import RedactTickets
+
+    logging.getLogger("uvicorn.access").addFilter(RedactTickets())
     server.run()
     return 0

@@ -37,8 +37,11 @@ FAULTS = (
     "limit_switch",
     "estop",
 )
-LINK_DROP_S = 0.1
-"""Default length of a ``link_drop`` [s]: no frames out, input ignored."""
+LINK_DROP_S = 0.3
+"""Default length of a ``link_drop`` [s]: no frames out, input ignored. Six times the
+board's 50 ms watchdog, so it trips even when this process loses 100–200 ms to a stall of
+a virtual machine (stalls are not counted as the host's silence); 0.1 s let a stall hide
+the drop from the watchdog."""
 WIRE_FAULT_PROBABILITY = 0.3
 """Share of STATE frames hit by ``corrupt``, ``truncate`` or ``replay``."""
 ENCODER_JUMP_COUNTS = 20_000

@@ -42,8 +42,8 @@ Login = Callable[[TestClient, str, str], str]
 @pytest.fixture
 def settings(tmp_path: Path, monkeypatch: pytest.MonkeyPatch) -> Settings:
     for name in list(os.environ):
-        if name.upper().startswith("WHEELSIM_"):
-            monkeypatch.delenv(name)
+        if name.upper().startswith("WHEELSIM_") and name != "WHEELSIM_NATIVE":
+            monkeypatch.delenv(name)  # (not the compiled-build switch: CI's require stays)
     return Settings(data_dir=tmp_path, rig="none", viewer=False)
 
 

@@ -284,8 +284,8 @@ def settings(tmp_path: Path, monkeypatch: pytest.MonkeyPatch) -> Settings:
     import os
 
     for name in list(os.environ):
-        if name.upper().startswith("WHEELSIM_"):
-            monkeypatch.delenv(name)
+        if name.upper().startswith("WHEELSIM_") and name != "WHEELSIM_NATIVE":
+            monkeypatch.delenv(name)  # (not the compiled-build switch: CI's require stays)
     return Settings(data_dir=tmp_path, rig="none", viewer=True, viewer_port=0)
 
 

@@ -6,6 +6,7 @@ ticket (app/security/viewer_ticket.py) that is worth exactly the login it came f
 
 from __future__ import annotations
 
+import logging
 import time
 from collections.abc import Callable, Iterator
 from pathlib import Path
@@ -14,11 +15,14 @@ import pytest
 import viser
 from fastapi.testclient import TestClient
 from pydantic import ValidationError
+from sqlalchemy import select, update
+from sqlalchemy.orm import Session, sessionmaker
 from starlette.testclient import WebSocketDenialResponse
 from starlette.websockets import WebSocketDisconnect
 
-from app.api.routes.viewer_proxy import ESTOP_BRIDGE, FRAME_CAP, embed_origin
-from app.security.auth import Principal
+from app.api.routes.viewer_proxy import ESTOP_BRIDGE, FRAME_CAP, RedactTickets, embed_origin
+from app.db.models import User
+from app.security.auth import Principal, create_api_token, revoke_user_tokens
 from app.security.viewer_ticket import ViewerTickets
 from app.settings import Settings
 
@@ -79,8 +83,8 @@ def settings(tmp_path: Path, monkeypatch: pytest.MonkeyPatch) -> Settings:
     import os
 
     for name in list(os.environ):
-        if name.upper().startswith("WHEELSIM_"):
-            monkeypatch.delenv(name)
+        if name.upper().startswith("WHEELSIM_") and name != "WHEELSIM_NATIVE":
+            monkeypatch.delenv(name)  # (not the compiled-build switch: CI's require stays)
     return Settings(data_dir=tmp_path, rig="none", viewer=True, viewer_port=0)
 
 
@@ -112,7 +116,7 @@ def test_the_frame_signs_in_with_its_ticket_alone(
     assert ESTOP_BRIDGE.decode() in page.text  # Escape in the frame reaches the E-STOP
     assert FRAME_CAP.decode() in page.text  # and it caps its own frames without a GPU
     assert client.get("/viewer/", headers={"Accept": "application/json"}).status_code == 401
-    tampered = path[:-3] + ("A" if path[-3] != "A" else "B") + "/"
+    tampered = path[:-2] + ("A" if path[-2] != "A" else "B") + "/"  # same length: the HMAC
     assert client.get(tampered).status_code == 401
     ws_path = path.rstrip("/")  # viser's client: its page's URL, one trailing slash cut
     with client.websocket_connect(ws_path, subprotocols=[SUBPROTOCOL]) as ws:
@@ -134,3 +138,61 @@ def test_the_frame_signs_in_with_its_ticket_alone(
     ):
         pass
     assert denied.value.status_code == 401
+
+
+def test_a_token_ticket_dies_with_its_token_and_a_deactivated_user_with_the_login(
+    viewer_client: TestClient, db_factory: sessionmaker[Session], login: Callable[..., str]
+) -> None:
+    client = viewer_client
+    with db_factory() as db:
+        user = db.scalar(select(User).where(User.username == "otto"))
+        assert user is not None
+        _, token = create_api_token(db, user, "wall screen")
+        db.commit()
+    bearer = {"Authorization": f"Bearer {token}", **LOOPBACK}
+    embed = client.get("/api/viewer/embed", headers=bearer).json()
+    path = embed["url"][len("http://localhost:8000") :]
+    assert path.startswith("/viewer/t/t")  # minted from the token, not a login
+    assert client.get(path).status_code == 200
+    with db_factory() as db:
+        revoke_user_tokens(db, user.id)
+        db.commit()
+    assert client.get(path).status_code == 401
+    login(client, "otto")
+    path = client.get("/api/viewer/embed", headers=LOOPBACK).json()["url"][21:]
+    client.cookies.clear()
+    assert client.get(path).status_code == 200
+    with db_factory() as db:
+        db.execute(update(User).where(User.id == user.id).values(active=False))
+        db.commit()
+    assert client.get(path).status_code == 401
+
+
+def test_a_ticket_socket_from_another_origin_is_refused(
+    viewer_client: TestClient, login: Callable[..., str]
+) -> None:
+    client = viewer_client
+    login(client, "otto")
+    path = client.get("/api/viewer/embed", headers=LOOPBACK).json()["url"][21:]
+    client.cookies.clear()
+    evil = {"Origin": "http://evil.example"}
+    with (
+        pytest.raises(WebSocketDenialResponse) as denied,
+        client.websocket_connect(path.rstrip("/"), subprotocols=[SUBPROTOCOL], headers=evil),
+    ):
+        pass
+    assert denied.value.status_code == 403
+
+
+def test_the_access_log_never_shows_a_ticket() -> None:
+    record = logging.LogRecord(
+        "uvicorn.access",
+        logging.INFO,
+        "",
+        0,
+        '%s - "%s %s HTTP/%s" %d',
+        ("127.0.0.1:5", "GET", "/viewer/t/s7.abcDEF_-x/index.html?x=1", "1.1", 200),
+        None,
+    )
+    assert RedactTickets().filter(record)
+    assert record.getMessage() == '127.0.0.1:5 - "GET /viewer/t/…/index.html?x=1 HTTP/1.1" 200'

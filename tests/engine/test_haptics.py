@@ -161,3 +161,68 @@ def test_impulse_force_integral_matches_hand_impulse() -> None:
     assert worst_residual < 0.012  # ≈ 8 mN·s lost once, through zero speed at the start
     assert worst < 0.035  # plus the transient m̂ (v̂ − v) at push onsets
     assert rms_n < 10.0  # per-tick noise, low-passed by the 90 kg virtual chair
+
+
+class _StaleEvery:
+    """The sim rig, but every ``n``-th reading is the previous one again (same seq), as
+    the serial driver reports when a STATE frame was lost or late. The plant still runs."""
+
+    def __init__(self, inner: SimRigDriver, n: int) -> None:
+        self.inner = inner
+        self.n = n
+        self.k = 0
+        self.last: object = None
+
+    def read(self, t_s: float):  # type: ignore[no-untyped-def]
+        fresh = self.inner.read(t_s)
+        self.k += 1
+        if self.last is not None and self.k % self.n == 0:
+            return self.last
+        self.last = fresh
+        return fresh
+
+    def __getattr__(self, name: str) -> object:
+        return getattr(self.inner, name)
+
+
+def _stale_run(n: int | None, name: str = "flat_corridor") -> tuple[float, int]:
+    """Fidelity of 20 s of ``name`` with every n-th reading stale (None: none)."""
+    from app.simulation import start_state
+    from engine.calibration import run_calibration
+    from engine.headless import fidelity, run_reference, run_rendered
+    from engine.rider import VirtualRider
+
+    params = SimParams()
+    scenario = load_scenario(name)
+    cal_driver = SimRigDriver(sim_rig_config(params, 0, platform=False))
+    cal = run_calibration(cal_driver, params.rig, params.chair.wheel_radius_m)
+    left, right = cal.rim_models()
+    renderer = HapticRenderer(params, scenario.terrain, left, right)
+    plant = SimRigDriver(sim_rig_config(params, 0, platform=False))
+    driver = plant if n is None else _StaleEvery(plant, n)
+    rider = VirtualRider(load_rider(scenario.default_rider), scenario.route_xy_m, 0)
+    start = start_state(scenario)
+    rec = run_rendered(renderer, driver, rider, start, 20.0)  # type: ignore[arg-type]
+    ref = run_reference(
+        params.chair,
+        scenario.terrain,
+        start,
+        rec["t_s"],
+        rec["hand_left_nm"],
+        rec["hand_right_nm"],
+    )
+    return fidelity(rec, ref).rms_speed_error_pct, renderer.stale_samples
+
+
+def test_a_stale_reading_is_bridged_by_the_model_not_taken_as_a_stopped_rim() -> None:
+    """A lost frame must not read as the rim stopping dead: with one reading in five stale
+    (the serial link over a pty re-read 10–15 % of STATEs here), the observer predicts
+    through it and the flat corridor renders at 0.14 % against 0.08 % with none stale;
+    taking the old position (and drive torque) as a new measurement rendered it at 73 %
+    (measured on this run before the change: a force spike every fifth tick)."""
+    clean, none_stale = _stale_run(None)
+    lossy, stale = _stale_run(5)
+    assert none_stale == 0
+    assert stale == 20_000 // 5
+    assert lossy < 0.5
+    assert lossy < 2.0 * clean + 0.1

@@ -9,6 +9,7 @@ from __future__ import annotations
 
 import hashlib
 import importlib.machinery
+import importlib.util
 import json
 import os
 import subprocess
@@ -150,3 +151,27 @@ def test_the_suite_runs_what_ships_when_ci_requires_it() -> None:
 
     assert native.status().active
     assert engine.chair.__file__ is not None and engine.chair.__file__.endswith(SUFFIX)
+
+
+def _build_script() -> object:
+    spec = importlib.util.spec_from_file_location(
+        "build_native", ROOT / "scripts" / "build_native.py"
+    )
+    assert spec is not None and spec.loader is not None
+    module = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(module)
+    return module
+
+
+def test_the_build_hashes_what_the_compiled_code_assumes_and_not_lazy_backends() -> None:
+    build = _build_script()
+    sources = build.hashed_sources()  # type: ignore[attr-defined]
+    for rel in build.COMPILED:  # type: ignore[attr-defined]
+        assert rel in sources
+    # Imported by compiled modules at module level: their types are assumed compiled-in.
+    for rel in ("engine/params.py", "drivers/base.py", "engine/control_design.py"):
+        assert rel in sources
+    assert "scripts/build_native.py" in sources  # the module list and options
+    assert "drivers/native.py" in sources
+    # drivers/__init__ opens the serial backend inside a function: not a dependency.
+    assert not any(rel.startswith("drivers/serial/") for rel in sources)

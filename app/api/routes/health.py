@@ -53,7 +53,8 @@ def health(services: ServicesDep) -> dict[str, Any]:
         "database": database,
         "recorder": recorder,
         "viewer": services.extras.get("viewer_url"),
-        # Whether the tick's modules run compiled (drivers/native.py); the engine process
-        # starts from the same sources and environment, so it decides the same.
+        # Whether this (web) process runs the tick's modules compiled (drivers/native.py);
+        # the engine process decides again from the same sources and environment when it
+        # starts, so the two differ only if a source was edited in between.
         "compiled": native_status().to_dict(),
     }

@@ -30,6 +30,9 @@ from __future__ import annotations
 
 import asyncio
 import contextlib
+import logging
+import re
+import threading
 from collections.abc import Callable
 from typing import Annotated, Any, cast
 from urllib.parse import urlsplit
@@ -90,11 +93,31 @@ FRAME_CAP = (
 )
 
 
+_TICKETS_LOCK = threading.Lock()
+
+
 def tickets(services: Services) -> ViewerTickets:
-    found = services.extras.get("viewer_tickets")
-    if not isinstance(found, ViewerTickets):
-        found = services.extras["viewer_tickets"] = ViewerTickets()
-    return found
+    """The app's one ticket key (made on first use; a lock, because the first check runs
+    in a worker thread and the first mint on the event loop)."""
+    with _TICKETS_LOCK:
+        found = services.extras.get("viewer_tickets")
+        if not isinstance(found, ViewerTickets):
+            found = services.extras["viewer_tickets"] = ViewerTickets()
+        return found
+
+
+TICKET_IN_PATH = re.compile(r"(/viewer/t/)[^/\s?]+")
+
+
+class RedactTickets(logging.Filter):
+    """Hide tickets in uvicorn's access log: a logged one is worth a live login."""
+
+    def filter(self, record: logging.LogRecord) -> bool:
+        if isinstance(record.args, tuple):
+            record.args = tuple(
+                TICKET_IN_PATH.sub(r"\1…", a) if isinstance(a, str) else a for a in record.args
+            )
+        return True
 
 
 def _split_ticket(path: str) -> tuple[str | None, str]:

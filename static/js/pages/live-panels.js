@@ -129,6 +129,7 @@ const VIEWER_PREF = "wheelsim.viewer";
  * the full-screen tab is always viser's own.
  */
 export const SOFTWARE_VIEW_HZ = 4;
+const EMBED_RECHECK_MS = 30_000;
 
 /**
  * The 3-D view, embedded from the address GET /api/viewer/embed gives: by default from the
@@ -161,6 +162,22 @@ export function viewerPanel(query) {
       h("a", { href: "/viewer/", target: "_blank", rel: "noopener", id: "viewer-fullscreen", "data-testid": "viewer-fullscreen" }, "Full screen (new tab)")),
     h("label", { class: "checkbox viewer-toggle", for: "viewer-toggle" }, toggle, " Show the 3-D view here"),
     h("div", { id: "viewer", "data-testid": "viewer", class: "viewer", "data-webgl-renderer": renderer, "data-frame-cap-hz": capHz }, frame, note));
+  // Asked again every EMBED_RECHECK_MS: after a restart of the app the old ticket is dead
+  // (its key is drawn at start-up) while this page's login lives on; a new address reloads
+  // the frame. The same login and key give the same address: no reload.
+  const embed = () => api("GET", "/api/viewer/embed").then((reply) => {
+    if (!toggle.checked) return;
+    const box = el.querySelector("#viewer");
+    box.dataset.crossSite = String(reply.cross_site);
+    if (reply.cross_site) box.dataset.frameCapHz = "0"; // its frames are not ours to cap
+    if (frame.getAttribute("src") !== reply.url) frame.src = reply.url;
+  }).catch(() => {
+    if (toggle.checked && frame.getAttribute("src") === "about:blank") frame.src = "/viewer/";
+  });
+  const recheck = setInterval(() => {
+    if (!frame.isConnected) clearInterval(recheck);
+    else if (toggle.checked) embed();
+  }, EMBED_RECHECK_MS);
   const show = (on) => {
     if (!on) {
       frame.setAttribute("src", "about:blank");
@@ -171,15 +188,7 @@ export function viewerPanel(query) {
     note.hidden = true;
     // From another site when the server says so (its own browser process: without a GPU a
     // same-origin frame's WebGL is composited on this page's thread and starves the plots).
-    api("GET", "/api/viewer/embed").then((embed) => {
-      if (!toggle.checked) return;
-      const box = el.querySelector("#viewer");
-      box.dataset.crossSite = String(embed.cross_site);
-      if (embed.cross_site) box.dataset.frameCapHz = "0"; // its frames are not ours to cap
-      if (frame.getAttribute("src") !== embed.url) frame.src = embed.url;
-    }).catch(() => {
-      if (toggle.checked && frame.getAttribute("src") !== "/viewer/") frame.src = "/viewer/";
-    });
+    embed();
     fetch("/viewer/", { credentials: "same-origin" }).then((r) => {
       if (!r.ok) {
         note.textContent = `The 3-D view is not available yet (/viewer/ answers ${r.status}).`;
