@@ -12,6 +12,7 @@ from contextlib import contextmanager, suppress
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
+from urllib.parse import quote
 
 import httpx
 from playwright.sync_api import Browser, BrowserContext, Page, expect
@@ -152,7 +153,9 @@ class Tab:
     def shot(self, name: str) -> Path:
         self.shots += 1
         path = self.shots_dir / f"{self.shots:02d}-{re.sub(r'[^A-Za-z0-9_-]+', '-', name)}.png"
-        self.page.screenshot(path=str(path))  # the viewport: full-page shots misplace the header
+        # The viewport (full-page shots misplace the header). An artifact, not a check: on
+        # two loaded cores a shot while the 3-D view's frame starts took up to 17 s.
+        self.page.screenshot(path=str(path), timeout=60_000)
         return path
 
     @contextmanager
@@ -168,7 +171,7 @@ class Tab:
 
     def sign_in(self, then: str = "#/schedule") -> None:
         page = self.page
-        page.goto(f"{self.base_url}/ui/#/login?next={then.replace('#', '%23')}")
+        page.goto(f"{self.base_url}/ui/#/login?next={quote(then, safe='')}")  # as the app does
         page.get_by_test_id("login-username").fill(USERNAME)
         page.get_by_test_id("login-password").fill(PASSWORD)
         page.get_by_test_id("login-submit").click()

@@ -37,7 +37,9 @@ def focused(page: Page) -> dict[str, Any]:
 
 def test_tab_reaches_the_estop_with_a_visible_focus_ring(tab: Tab, live_server: LiveServer) -> None:
     page = tab.page
-    tab.sign_in("#/live")
+    # The 3-D view off: its start-up (a second renderer process, SwiftShader) competes
+    # for the two cores with the server that answers the E-STOP, and is not the point here.
+    tab.sign_in("#/live?viewer=off")
     expect(page.locator("h1")).to_be_focused()  # the router focuses the page's heading
     # Tab from the top of the document: a probe before everything, out of the tab order.
     page.evaluate(
