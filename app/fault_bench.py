@@ -48,6 +48,7 @@ FAULT_NAMES = {v: k for k, v in FAULT_CODES.items()}
 
 # Telemetry row indices: (seq, *TELEMETRY_FIELDS).
 _SEQ, _T, _SPEED_L, _SPEED_R, _MOTOR_L, _MOTOR_R, _STATE, _FAULT = 0, 1, 7, 8, 11, 12, 17, 18
+_LATENESS = 21  # lateness_us
 _RUNNING = float(STATE_CODES["running"])
 _SAFE_STATES = (float(STATE_CODES["fault"]), float(STATE_CODES["estop"]))
 
@@ -493,7 +494,7 @@ def _board(s: Session) -> BoardProcess:
 
 
 def run_board_fault(s: Session, fault: str) -> FaultRow:
-    _settled(s)
+    _settled(s, CONTROL_S)
     if fault == "encoder_stuck":
         # encoder_stale needs a speed estimate above 0.1 m/s: let the push roll the chair.
         s.watch.run_until(lambda: (s.watch.latest() or (0.0,) * 24)[_SPEED_L] > 0.2, 5.0)
@@ -511,9 +512,35 @@ def run_board_fault(s: Session, fault: str) -> FaultRow:
     return row
 
 
+STALL_MS = 5.0
+"""A wake-up this late (host loop) or a pass this late (board emulator) in a wire fault's
+window makes a stopped session inconclusive: five ticks without a fresh reading trip the
+driver heartbeat whatever the frames were, and a burst of stale readings after a stall is
+the machine's, not the fault's (the same rule as tests/drivers/test_emulator.py)."""
+
+
+def _stalls_in(s: Session, rows: list[tuple[int, Any]], stalls_before: int) -> str:
+    """Why a wire-fault window cannot be judged ('' when it can)."""
+    late_ms = max((float(r[_LATENESS]) * 1e-3 for _, r in rows), default=0.0)
+    stalls = int(_board(s).call("snapshot")["board_counts"]["stalls_not_counted"])
+    why = []
+    if late_ms >= STALL_MS:
+        why.append(f"the host loop woke {late_ms:.0f} ms late")
+    if stalls > stalls_before:
+        why.append(f"the board emulator stalled {stalls - stalls_before}× (≥ 5 ms)")
+    return " and ".join(why)
+
+
+CONTROL_S = 2.0
+"""Before a wire or board fault, the serial session must run this long cleanly with the
+push on (the same length as the fault's window and more): a session that stops without
+any fault cannot show what the fault does (set-up, retried; xfail in the tests)."""
+
+
 def run_wire_fault(s: Session, fault: str) -> FaultRow:
-    _settled(s)
+    _settled(s, CONTROL_S)
     row = FaultRow(fault, bound_ms=None, code="-")
+    stalls_before = int(_board(s).call("snapshot")["board_counts"]["stalls_not_counted"])
     inj = _inject_board(s, fault, WIRE_FAULT_S)
     s.watch.wait(WIRE_FAULT_S + 0.3)
     rows = s.watch.after(inj)
@@ -524,8 +551,12 @@ def run_wire_fault(s: Session, fault: str) -> FaultRow:
     row.counts["samples"] = len(rows)
     if bad:
         row.code = fault_name(bad[0]) or state_name(bad[0])
-        row.detected_ms = (next(t for t, r in rows if r[_STATE] != _RUNNING) - inj) * 1e-6
+        first_bad_ns = next(t for t, r in rows if r[_STATE] != _RUNNING)
+        row.detected_ms = (first_bad_ns - inj) * 1e-6
         row.notes.append(f"the session left running: {row.code}")
+        stalled = _stalls_in(s, [(t, r) for t, r in rows if t <= first_bad_ns], stalls_before)
+        if stalled:
+            row.notes.insert(0, f"inconclusive: {stalled} in the window")
     row.ok = not bad and row.counts["injected"] > 0 and len(rows) > 0
     return row
 

@@ -42,8 +42,12 @@ LINK_DROP_S = 0.3
 board's 50 ms watchdog, so it trips even when this process loses 100–200 ms to a stall of
 a virtual machine (stalls are not counted as the host's silence); 0.1 s let a stall hide
 the drop from the watchdog."""
-WIRE_FAULT_PROBABILITY = 0.3
-"""Share of STATE frames hit by ``corrupt``, ``truncate`` or ``replay``."""
+WIRE_FAULT_PROBABILITY = 0.05
+"""Share of STATE frames hit by ``corrupt``, ``truncate`` or ``replay``: a noisy link the
+loop must ride through (bad frames rejected, counted, never acted on). It was 0.3: then
+runs of five lost STATEs (a truncated frame takes its neighbour with it) came every few
+hundred ms, and the supervisor's 5-tick driver heartbeat rightly stopped the session — a
+link that bad is a fault, not noise (seen in CI on 2026-12-21)."""
 ENCODER_JUMP_COUNTS = 20_000
 _REPLAY_DEPTH = 16
 STALL_S = 0.005

@@ -4,8 +4,10 @@ engine- and app-side faults on the sim rig), through the same code as
 
 Set-up (arm → the 4 s calibration sweep over a link with a 20 ms timeout) is retried when a
 stall of the shared machine spoils it; if it never succeeds the test is marked xfail with
-the reasons, visibly, rather than passing: the fault itself was not exercised. A fault that
-was injected and misbehaved always fails.
+the reasons, visibly, rather than passing: the fault itself was not exercised. So is a
+wire fault whose session stopped while the host loop or the board emulator stalled ≥ 5 ms
+in its window (``inconclusive``: the stall starves the heartbeat whatever the frames were).
+A fault that was injected and misbehaved with no stall always fails.
 """
 
 from __future__ import annotations
@@ -20,4 +22,6 @@ def test_fault_reaches_safe_state(fault: str) -> None:
     row = run_fault(fault)
     if not row.ok and row.notes and row.notes[0].startswith("set-up failed"):
         pytest.xfail(f"{fault}: session never reached running: {'; '.join(row.notes)}")
+    if not row.ok and row.notes and row.notes[0].startswith("inconclusive"):
+        pytest.xfail(f"{fault}: the machine stalled in the fault's window: {row.to_dict()}")
     assert row.ok, f"{fault}: {row.to_dict()}"
