@@ -81,33 +81,28 @@ class RimForceObserver:
         mean hand force over the period (module docstring): the predicted ramp's mean
         f + ḟ dt/2 plus m̂ l_v ν/dt, the speed correction expressed as a force.
         """
-        dt = self._dt
-        v = self.speed_mps
-        f = self.hand_force_n
-        rate = self.hand_force_rate_nps
-        friction = self._coulomb * math.tanh(v / FRICTION_SMOOTHING_MPS) + self._viscous * v
-        acc = (f + motor_force_n - friction) * self._inv_m
-        p_pred = self.position_m + dt * v + 0.5 * dt * dt * acc + self._c_pr * rate
-        v_pred = v + dt * acc + self._c_vr * rate
-        innovation = measured_position_m - p_pred
-        self.position_m = p_pred + self._l_pos * innovation
-        self.speed_mps = v_pred + self._l_vel * innovation
-        self.hand_force_n = f + dt * rate + self._l_force * innovation
-        self.hand_force_rate_nps = rate + self._l_rate * innovation
-        self.impulse_force_n = f + 0.5 * dt * rate + self._m_l_vel_dt * innovation
+        self.predict(motor_force_n)
+        innovation = measured_position_m - self.position_m
+        self.position_m += self._l_pos * innovation
+        self.speed_mps += self._l_vel * innovation
+        self.hand_force_n += self._l_force * innovation
+        self.hand_force_rate_nps += self._l_rate * innovation
+        self.impulse_force_n += self._m_l_vel_dt * innovation
 
     def predict(self, motor_force_n: float) -> None:
-        """A period with no new encoder reading (the rig's sample is stale: a lost or late
-        frame): advance the estimate by the model alone, as :meth:`update` with zero
-        innovation. Taking the old position as a measurement instead would read as the rim
-        stopping dead, then jumping: a force spike the virtual chair and the user feel."""
+        """Advance the estimate over one period by the model alone (:meth:`update` without
+        its correction). Alone, for a period with no new encoder reading (the rig's sample
+        is stale: a lost or late frame): taking the old position as a measurement instead
+        would read as the rim stopping dead, then jumping — a force spike the virtual chair
+        and the user feel."""
         dt = self._dt
         v = self.speed_mps
         f = self.hand_force_n
         rate = self.hand_force_rate_nps
         friction = self._coulomb * math.tanh(v / FRICTION_SMOOTHING_MPS) + self._viscous * v
         acc = (f + motor_force_n - friction) * self._inv_m
-        self.position_m += dt * v + 0.5 * dt * dt * acc + self._c_pr * rate
+        # Summed left to right from the old position, as the rounding always was.
+        self.position_m = self.position_m + dt * v + 0.5 * dt * dt * acc + self._c_pr * rate
         self.speed_mps = v + dt * acc + self._c_vr * rate
         self.hand_force_n = f + dt * rate
         self.impulse_force_n = f + 0.5 * dt * rate

@@ -39,12 +39,18 @@ MakeUser = Callable[..., User]
 Login = Callable[[TestClient, str, str], str]
 
 
-@pytest.fixture
-def settings(tmp_path: Path, monkeypatch: pytest.MonkeyPatch) -> Settings:
+def clean_settings(tmp_path: Path, monkeypatch: pytest.MonkeyPatch, **fields: Any) -> Settings:
+    """Settings on ``tmp_path`` with no ``WHEELSIM_*`` from the environment (but the
+    compiled-build switch: CI's require stays), no rig, and ``fields``."""
     for name in list(os.environ):
         if name.upper().startswith("WHEELSIM_") and name != "WHEELSIM_NATIVE":
-            monkeypatch.delenv(name)  # (not the compiled-build switch: CI's require stays)
-    return Settings(data_dir=tmp_path, rig="none", viewer=False)
+            monkeypatch.delenv(name)
+    return Settings(**{"data_dir": tmp_path, "rig": "none", "viewer": False, **fields})
+
+
+@pytest.fixture
+def settings(tmp_path: Path, monkeypatch: pytest.MonkeyPatch) -> Settings:
+    return clean_settings(tmp_path, monkeypatch)
 
 
 @pytest.fixture

@@ -45,6 +45,7 @@ from app.services.viewer_scene import (
 from app.settings import Settings
 from engine.live.channel import TELEMETRY_FIELDS
 from engine.scenario import load_scenario
+from tests.app.conftest import clean_settings
 from tests.app.telemetry_rows import FakeRing
 
 SUBPROTOCOL = f"viser-v{viser.__version__}"
@@ -281,12 +282,7 @@ def test_replay_of_a_recorded_session(db_factory: sessionmaker[Session]) -> None
 @pytest.fixture
 def settings(tmp_path: Path, monkeypatch: pytest.MonkeyPatch) -> Settings:
     """The conftest's settings with the 3-D view on (overrides its fixture)."""
-    import os
-
-    for name in list(os.environ):
-        if name.upper().startswith("WHEELSIM_") and name != "WHEELSIM_NATIVE":
-            monkeypatch.delenv(name)  # (not the compiled-build switch: CI's require stays)
-    return Settings(data_dir=tmp_path, rig="none", viewer=True, viewer_port=0)
+    return clean_settings(tmp_path, monkeypatch, viewer=True, viewer_port=0)
 
 
 @pytest.fixture

@@ -25,6 +25,7 @@ from app.db.models import User
 from app.security.auth import Principal, create_api_token, revoke_user_tokens
 from app.security.viewer_ticket import ViewerTickets
 from app.settings import Settings
+from tests.app.conftest import clean_settings
 
 SUBPROTOCOL = f"viser-v{viser.__version__}"
 LOOPBACK = {"Host": "127.0.0.1:8000"}
@@ -80,12 +81,7 @@ def test_a_ticket_cannot_be_forged_or_moved_to_another_login() -> None:
 @pytest.fixture
 def settings(tmp_path: Path, monkeypatch: pytest.MonkeyPatch) -> Settings:
     """The 3-D view on, the live page's default ``viewer_origin`` (auto)."""
-    import os
-
-    for name in list(os.environ):
-        if name.upper().startswith("WHEELSIM_") and name != "WHEELSIM_NATIVE":
-            monkeypatch.delenv(name)  # (not the compiled-build switch: CI's require stays)
-    return Settings(data_dir=tmp_path, rig="none", viewer=True, viewer_port=0)
+    return clean_settings(tmp_path, monkeypatch, viewer=True, viewer_port=0)
 
 
 @pytest.fixture
