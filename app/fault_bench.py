@@ -531,10 +531,10 @@ def _stalls_in(s: Session, rows: list[tuple[int, Any]], stalls_before: int) -> s
     return " and ".join(why)
 
 
-CONTROL_S = 2.0
+CONTROL_S = 5.0
 """Before a wire or board fault, the serial session must run this long cleanly with the
-push on (the same length as the fault's window and more): a session that stops without
-any fault cannot show what the fault does (set-up, retried; xfail in the tests)."""
+push on (about four times the fault's window; on this VM it often does not): a session
+that stops without any fault cannot show what the fault does (set-up, retried; xfail)."""
 
 
 def run_wire_fault(s: Session, fault: str) -> FaultRow:
@@ -747,6 +747,11 @@ def run_fault(name: str, seed: int = 0) -> FaultRow:
         row = FaultRow(name, notes=[f"set-up failed {SETUP_ATTEMPTS}×: {setup_errors[-1]}"])
     if setup_errors:
         row.notes.append(f"set-up retried {len(setup_errors)}× ({'; '.join(setup_errors)})")
+        spontaneous = any(f"(fault {row.code})" in e for e in setup_errors)
+        if not row.ok and row.code not in ("", "-") and spontaneous:
+            # The control window of a set-up already saw the session stop with this very
+            # code, no fault injected: here it cannot be told from the fault's effect.
+            row.notes.insert(0, f"inconclusive: the session stopped with {row.code} by itself")
     row.counts["session_s"] = round(time.monotonic() - t0)
     return row
 

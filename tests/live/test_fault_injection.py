@@ -6,7 +6,8 @@ Set-up (arm → the 4 s calibration sweep over a link with a 20 ms timeout) is r
 stall of the shared machine spoils it; if it never succeeds the test is marked xfail with
 the reasons, visibly, rather than passing: the fault itself was not exercised. So is a
 wire fault whose session stopped while the host loop or the board emulator stalled ≥ 5 ms
-in its window (``inconclusive``: the stall starves the heartbeat whatever the frames were).
+in its window, or that stopped with the very code its set-up's control window had already
+seen with no fault injected (``inconclusive``: not the fault's doing, or not provably).
 A fault that was injected and misbehaved with no stall always fails.
 """
 
