@@ -18,7 +18,15 @@ from drivers.sim import SimActuatorConfig, SimRigConfig, SimRigDriver
 from engine.calibration import CalibrationResult, run_calibration
 from engine.chair import ChairState
 from engine.haptics import HapticRenderer
-from engine.headless import Fidelity, Recording, Reference, fidelity, run_reference, run_rendered
+from engine.headless import (
+    Fidelity,
+    Recording,
+    Reference,
+    SimulatedRig,
+    fidelity,
+    run_reference,
+    run_rendered,
+)
 from engine.params import SimParams, params_to_dict
 from engine.rider import VirtualRider
 from engine.rider_profile import RiderProfile, profile_to_dict
@@ -65,6 +73,8 @@ class SimulationResult:
     fidelity: Fidelity
     gains: dict[str, object]
     truth: dict[str, Any]
+    stale_samples: int = 0
+    """Rendered ticks whose rig reading was stale (unchanged seq): 0 on the sim rig."""
 
     @property
     def sim_s(self) -> float:
@@ -127,8 +137,11 @@ def simulate(
     seed: int = 0,
     progress: Callable[[float], None] | None = None,
     reference_substeps: int = 10,
+    link: Callable[[SimRigDriver], SimulatedRig] | None = None,
 ) -> SimulationResult:
-    """Calibrate the sim rig, run the rendered loop with the rider, replay on the reference."""
+    """Calibrate the sim rig, run the rendered loop with the rider, replay on the reference.
+
+    ``link``: wraps the rendered run's rig (not the calibration's), e.g. a lossy link."""
     driver = SimRigDriver(sim_rig_config(params, seed, platform=False))
     t0 = time.perf_counter()
     cal = run_calibration(
@@ -141,7 +154,8 @@ def simulate(
     renderer = HapticRenderer(params, scenario.terrain, left, right)
     virtual_rider = VirtualRider(rider, scenario.route_xy_m, seed)
     start = start_state(scenario)
-    rec = run_rendered(renderer, driver, virtual_rider, start, duration_s, progress)
+    rig = driver if link is None else link(driver)
+    rec = run_rendered(renderer, rig, virtual_rider, start, duration_s, progress)
     ref = run_reference(
         params.chair,
         scenario.terrain,
@@ -164,4 +178,5 @@ def simulate(
         fidelity=fidelity(rec, ref),
         gains=renderer.gains_dict(),
         truth={"left": asdict(truth.left), "right": asdict(truth.right)},
+        stale_samples=renderer.stale_samples,
     )

@@ -186,32 +186,12 @@ class _StaleEvery:
 
 
 def _stale_run(n: int | None, name: str = "flat_corridor") -> tuple[float, int]:
-    """Fidelity of 20 s of ``name`` with every n-th reading stale (None: none)."""
-    from app.simulation import start_state
-    from engine.calibration import run_calibration
-    from engine.headless import fidelity, run_reference, run_rendered
-    from engine.rider import VirtualRider
-
-    params = SimParams()
+    """Fidelity of 20 s of ``name`` with every n-th reading stale (None: none), and how
+    many ticks the renderer saw stale."""
     scenario = load_scenario(name)
-    cal_driver = SimRigDriver(sim_rig_config(params, 0, platform=False))
-    cal = run_calibration(cal_driver, params.rig, params.chair.wheel_radius_m)
-    left, right = cal.rim_models()
-    renderer = HapticRenderer(params, scenario.terrain, left, right)
-    plant = SimRigDriver(sim_rig_config(params, 0, platform=False))
-    driver = plant if n is None else _StaleEvery(plant, n)
-    rider = VirtualRider(load_rider(scenario.default_rider), scenario.route_xy_m, 0)
-    start = start_state(scenario)
-    rec = run_rendered(renderer, driver, rider, start, 20.0)  # type: ignore[arg-type]
-    ref = run_reference(
-        params.chair,
-        scenario.terrain,
-        start,
-        rec["t_s"],
-        rec["hand_left_nm"],
-        rec["hand_right_nm"],
-    )
-    return fidelity(rec, ref).rms_speed_error_pct, renderer.stale_samples
+    link = None if n is None else (lambda plant: _StaleEvery(plant, n))
+    res = simulate(SimParams(), scenario, load_rider(scenario.default_rider), 20.0, link=link)  # type: ignore[arg-type]
+    return res.fidelity.rms_speed_error_pct, res.stale_samples
 
 
 def test_a_stale_reading_is_bridged_by_the_model_not_taken_as_a_stopped_rim() -> None:
