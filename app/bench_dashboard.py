@@ -10,25 +10,31 @@ samples, fills the plot buffers with ``--history-s`` of synthetic 50 Hz history 
 dashboard's hook ``window.wheelsimLoadHistory``, shows ``--window`` seconds, and then counts
 the plots' frames (``window.wheelsimPlotStats.frames``) from an animation-frame callback for
 ``--seconds``: frames per whole second (p50, min), JS time per frame, and main-thread long
-tasks (> 50 ms, the 3-D view's frame included: it is same-origin and shares the thread). Row
+tasks (> 50 ms; a same-origin 3-D view's frame would share the thread and count too). Row
 one has the 3-D view off (``?viewer=off``), for comparison; row two has it embedded as the
 live page ships it (its frame-rate cap, the server's shadow setting), measured once viser's
 canvas is up and with the chair moving. Row two also says what the view was and did, read
 from viser's own hooks in its frame: its canvas in pixels and the device pixel ratio, the
-frame cap, the lights casting shadows, the frames three.js rendered per second and how far
-the chair moved in the view's scene. The loop's jitter over each row, and over as long with
-no page open before them (the reference), comes from the recorded telemetry: a browser
-rendering WebGL without a GPU competes with the loop for the CPU.
+frame cap, the lowest cap the page's governor asked for (``ViewCapGovernor``: the plots
+first), the lights casting shadows, the frames three.js rendered per second and how far
+the chair moved in the view's scene. ``--busy N`` keeps N processes spinning throughout: the
+busy machine that governor is for, on purpose rather than by the VM's neighbours. The
+loop's jitter over each row, and over as long with no page open before them (the
+reference), comes from the recorded telemetry: a browser rendering WebGL without a GPU
+competes with the loop for the CPU.
 """
 
 from __future__ import annotations
 
 import argparse
+import contextlib
 import datetime as dt
 import math
 import os
+import subprocess
+import sys
 import time
-from collections.abc import Callable
+from collections.abc import Callable, Iterator
 from dataclasses import dataclass
 from typing import Any
 from urllib.parse import urlsplit
@@ -137,9 +143,12 @@ VIEWER_JS = """() => {
 }"""
 # Runs in the page: how it embedded the view (the WebGL renderer it found, cross-site).
 EMBED_JS = """() => {
-  const box = document.getElementById("viewer");
-  return { renderer: box.dataset.webglRenderer || "", crossSite: box.dataset.crossSite === "true",
-           src: document.getElementById("viewer-frame").getAttribute("src") };
+  const box = document.getElementById("viewer"), d = box.dataset;
+  return { renderer: d.webglRenderer || "", crossSite: d.crossSite === "true",
+           src: document.getElementById("viewer-frame").getAttribute("src"),
+           askedHz: d.frameCapHz ? Number(d.frameCapHz) : null,
+           lowestHz: d.frameCapLowestHz ? Number(d.frameCapLowestHz) : null,
+           capChanges: d.frameCapChanges ? Number(d.frameCapChanges) : 0 };
 }"""
 
 
@@ -169,6 +178,28 @@ class DashboardBenchConfig:
     history_s: float = 3600.0
     seconds: float = 10.0
     window_s: int = 3600
+    busy: int = 0  # processes spinning on the CPU throughout: a busy neighbour, on purpose
+
+
+BUSY_MAX_S = 900.0  # each busy process stops by itself after this, whatever happens to us
+BUSY_CODE = "import time\nend = time.monotonic() + {s}\nwhile time.monotonic() < end:\n    pass\n"
+
+
+@contextlib.contextmanager
+def busy_processes(count: int) -> Iterator[list[int]]:
+    """``count`` Python processes spinning at normal priority (their pids) for the block:
+    the busy machine the governor of the view's frame rate is for, made on purpose."""
+    procs = [
+        subprocess.Popen([sys.executable, "-c", BUSY_CODE.format(s=BUSY_MAX_S)])
+        for _ in range(count)
+    ]
+    try:
+        yield [p.pid for p in procs]
+    finally:
+        for p in procs:
+            p.kill()
+        for p in procs:
+            p.wait(5.0)
 
 
 def _ok(reply: httpx.Response, what: str) -> Any:
@@ -294,7 +325,10 @@ def _view(v0: dict[str, Any], v1: dict[str, Any]) -> dict[str, Any]:
         "canvas_px": v1["canvasPx"],
         "css_px": v1["cssPx"],
         "device_pixel_ratio": v1["dpr"],
-        "frame_cap_hz": v1["capHz"],
+        "frame_cap_hz": v1["capHz"],  # the frame's own, at the row's end
+        "cap_asked_hz": v1["askedHz"],  # what the page's governor asks for, at the end
+        "cap_lowest_hz": v1["lowestHz"],  # since the page opened
+        "cap_changes": v1["capChanges"],
         "webgl_renderer": v1["renderer"],
         "cross_site": v1["crossSite"],
         "frame_src_origin": urlsplit(v1["src"]).netloc or "(same origin)",
@@ -346,7 +380,10 @@ def run_dashboard_bench(cfg: DashboardBenchConfig, progress: Any = None) -> dict
     chromium_executable()  # fail before starting anything
     rows: list[dict[str, Any]] = []
     windows: list[Window] = []
-    with bench_database("wheelsim-bench-dashboard-", BENCH_USER) as (data_dir, db_url, password):
+    with (
+        bench_database("wheelsim-bench-dashboard-", BENCH_USER) as (data_dir, db_url, password),
+        busy_processes(cfg.busy),
+    ):
         server = ServerUnderTest(data_dir, db_url, viewer=True)
         try:
             with httpx.Client(base_url=server.base_url, timeout=30.0) as http:
@@ -396,6 +433,7 @@ def run_dashboard_bench(cfg: DashboardBenchConfig, progress: Any = None) -> dict
         "seconds": cfg.seconds,
         "window_s": cfg.window_s,
         "viewport": f"{VIEWPORT['width']}x{VIEWPORT['height']}",
+        "busy_processes": cfg.busy,
         "chromium": chromium_executable(),
         "target_fps": TARGET_FPS,
         "loop_no_page": loops[0].as_dict(),
@@ -433,6 +471,11 @@ def report_rows(out: dict[str, Any]) -> list[tuple[Any, ...]]:
         cap = f"{v['frame_cap_hz']:g} Hz" if v["frame_cap_hz"] else "none"
         return f"{cap} / {v['shadow_casting_lights']}"
 
+    def governor(v: dict[str, Any]) -> str:
+        if v["cap_lowest_hz"] is None:
+            return "none"
+        return f"{v['cap_lowest_hz']:g} Hz / {v['cap_changes']}"
+
     rows: list[tuple[Any, ...]] = [
         ("plot frames per second: p50", *page(lambda r: r["fps"]["p50"])),
         ("plot frames per second: quietest second", *page(lambda r: r["fps"]["min"])),
@@ -450,7 +493,8 @@ def report_rows(out: dict[str, Any]) -> list[tuple[Any, ...]]:
         ("3-D view messages per s (browser)", *page(lambda r: r["viewer_messages_per_s"])),
         ("3-D view embedded from", *view(lambda v: v["frame_src_origin"])),
         ("3-D view canvas px", *view(canvas)),
-        ("3-D view frame cap / shadow-casting lights", *view(config)),
+        ("3-D view frame cap at the end / shadow-casting lights", *view(config)),
+        ("3-D view cap: lowest the page asked / changes", *view(governor)),
         ("3-D view frames rendered per s", *view(lambda v: v["frames_per_s"])),
         ("3-D view: chair moved in its scene m", *view(lambda v: v["chair_moved_m"])),
         ("loop jitter p99 µs", *loop(lambda w: w["jitter_us"]["p99"])),
@@ -470,7 +514,12 @@ def run(args: argparse.Namespace) -> int:
         )
     if not (math.isfinite(args.seconds) and 2.0 <= args.seconds <= 600.0):
         raise UsageError(f"--seconds = {args.seconds:g} is out of range: allowed 2 to 600")
-    cfg = DashboardBenchConfig(history_s=args.history_s, seconds=args.seconds, window_s=args.window)
+    cores = os.cpu_count() or 1
+    if not 0 <= args.busy <= cores:
+        raise UsageError(f"--busy = {args.busy} is out of range: allowed 0 to {cores} (cores)")
+    cfg = DashboardBenchConfig(
+        history_s=args.history_s, seconds=args.seconds, window_s=args.window, busy=args.busy
+    )
     try:
         with progress_bar(
             "bench dashboard: no page, view off, view on", enabled=not args.json
@@ -484,7 +533,8 @@ def run(args: argparse.Namespace) -> int:
     print_table(
         f"Live page in headless Chromium ({out['viewport']}, software rendering), "
         f"{cfg.history_s:g} s of history, last {cfg.window_s} s shown, {cfg.seconds:g} s per row, "
-        "a virtual-rider session running",
+        "a virtual-rider session running"
+        + (f", {cfg.busy} busy process(es) spinning throughout" if cfg.busy else ""),
         ["figure", "no page open", "3-D view off", "3-D view on"],
         report_rows(out),
     )

@@ -93,6 +93,9 @@ def add_parser(sub: Any) -> None:
     d.add_argument("--history-s", type=float, default=3600.0, metavar="S", help="history (3600)")
     d.add_argument("--seconds", type=float, default=10.0, metavar="S", help="per row (10)")
     d.add_argument("--window", type=int, default=3600, choices=(30, 120, 600, 3600))
+    d.add_argument(
+        "--busy", type=int, default=0, metavar="N", help="processes spinning throughout (0)"
+    )
     d.add_argument("--json", action="store_true")
     d.set_defaults(func=run_dashboard)
 

@@ -101,6 +101,8 @@ export function startPlots(canvases, onFrame) {
   }
   raf = requestAnimationFrame(frame);
   return {
+    /** Frames drawn since the page loaded. */
+    frames: () => stats.frames,
     setWindow(seconds) {
       stats.windowS = seconds;
     },

@@ -2,7 +2,14 @@
 import assert from "node:assert/strict";
 import { test } from "node:test";
 
-import { capAnimationFrames, isSoftwareRenderer } from "../js/frame-cap.js";
+import {
+  CAP_MESSAGE,
+  ViewCapGovernor,
+  acceptCapFromParent,
+  capAnimationFrames,
+  isSoftwareRenderer,
+  withFixedDpr,
+} from "../js/frame-cap.js";
 
 /** A window whose display frames come when `frame(t)` is called. */
 function fakeWindow() {
@@ -106,4 +113,89 @@ test("software rasterizers are told from GPUs by the renderer's name", () => {
   assert.equal(isSoftwareRenderer("llvmpipe (LLVM 15.0.6, 256 bits)"), true);
   assert.equal(isSoftwareRenderer("ANGLE (Intel, Mesa Intel(R) UHD Graphics 620 (KBL GT2), OpenGL 4.6)"), false);
   assert.equal(isSoftwareRenderer(""), false); // no WebGL: nothing to cap
+});
+
+test("withFixedDpr adds viser's fixedDpr to an absolute or a path address, once", () => {
+  assert.equal(
+    withFixedDpr("http://localhost:8000/viewer/t/abc/", 0.75),
+    "http://localhost:8000/viewer/t/abc/?fixedDpr=0.75",
+  );
+  assert.equal(withFixedDpr("/viewer/", 0.75), "/viewer/?fixedDpr=0.75");
+  assert.equal(withFixedDpr("/viewer/?a=1", 0.5), "/viewer/?a=1&fixedDpr=0.5");
+  assert.equal(withFixedDpr("/viewer/?fixedDpr=2", 0.75), "/viewer/?fixedDpr=2");
+  assert.equal(withFixedDpr("/viewer/", 0), "/viewer/");
+});
+
+test("setHz changes the cap from the next frame; a cap out of range is refused", () => {
+  const win = fakeWindow();
+  capAnimationFrames(win, 20);
+  assert.equal(runLoop(win, 1).length, 20);
+  win.__wheelsimFrameCap.setHz(2);
+  const ran = [];
+  const loop = (t) => {
+    ran.push(t);
+    win.requestAnimationFrame(loop);
+  };
+  win.requestAnimationFrame(loop);
+  for (let i = 61; i <= 180; i++) win.frame((i * 1000) / 60); // two more seconds
+  assert.equal(ran.length, 4); // 2 Hz × 2 s
+  assert.throws(() => win.__wheelsimFrameCap.setHz(0), RangeError);
+  assert.throws(() => win.__wheelsimFrameCap.setHz(Number.NaN), RangeError);
+  assert.throws(() => capAnimationFrames(fakeWindow(), 1000), RangeError);
+  assert.equal(win.__wheelsimFrameCap.hz, 2);
+});
+
+test("acceptCapFromParent: only the parent's cap messages, in range, change the cap", () => {
+  const listeners = [];
+  const parent = {};
+  const win = fakeWindow();
+  win.parent = parent;
+  win.addEventListener = (type, fn) => listeners.push([type, fn]);
+  win.removeEventListener = (type, fn) => {
+    const i = listeners.findIndex(([t, f]) => t === type && f === fn);
+    if (i >= 0) listeners.splice(i, 1);
+  };
+  capAnimationFrames(win, 4);
+  const stop = acceptCapFromParent(win);
+  const post = (source, data) => listeners.forEach(([, fn]) => fn({ source, data }));
+  post(parent, { type: CAP_MESSAGE, hz: 1 });
+  assert.equal(win.__wheelsimFrameCap.hz, 1);
+  post({}, { type: CAP_MESSAGE, hz: 2 }); // another window
+  post(parent, { type: "other", hz: 2 });
+  post(parent, { type: CAP_MESSAGE, hz: "2" }); // not a number
+  post(parent, { type: CAP_MESSAGE, hz: 0 });
+  post(parent, null);
+  assert.equal(win.__wheelsimFrameCap.hz, 1);
+  stop();
+  post(parent, { type: CAP_MESSAGE, hz: 2 });
+  assert.equal(win.__wheelsimFrameCap.hz, 1);
+});
+
+test("ViewCapGovernor halves the view's cap each second the plots are under 40 fps", () => {
+  const g = new ViewCapGovernor({ maxHz: 4, minHz: 0.5 });
+  assert.equal(g.update(60), 4);
+  assert.deepEqual([33, 25, 0, 12].map((fps) => g.update(fps)), [2, 1, 0.5, 0.5]);
+  assert.equal(g.lowestHz, 0.5);
+  assert.equal(g.changes, 3);
+});
+
+test("ViewCapGovernor doubles it back after 5 smooth seconds in a row (90 % of the best)", () => {
+  const g = new ViewCapGovernor({ maxHz: 4, minHz: 0.5 });
+  g.update(60);
+  g.update(20); // 2 Hz
+  g.update(20); // 1 Hz
+  // 54 = 90 % of 60 counts as smooth, 50 does not and restarts the count.
+  assert.deepEqual([54, 54, 54, 54, 50].map((fps) => g.update(fps)), [1, 1, 1, 1, 1]);
+  assert.deepEqual([55, 55, 55, 55, 55].map((fps) => g.update(fps)), [1, 1, 1, 1, 2]);
+  assert.deepEqual(Array(5).fill(60).map((fps) => g.update(fps)), [2, 2, 2, 2, 4]);
+  assert.deepEqual(Array(10).fill(60).map((fps) => g.update(fps)), Array(10).fill(4)); // at maxHz
+  assert.equal(g.changes, 4);
+});
+
+test("ViewCapGovernor on a 30 Hz display: low means under 22.5 (3/4 of 30), smooth 27.5 (5 above)", () => {
+  const g = new ViewCapGovernor({ maxHz: 4 });
+  assert.deepEqual(Array(10).fill(30).map((fps) => g.update(fps)), Array(10).fill(4));
+  assert.deepEqual([22, 23, 26].map((fps) => g.update(fps)), [2, 2, 2]);
+  assert.deepEqual([27, 28, 28, 28, 28, 28].map((fps) => g.update(fps)), [2, 2, 2, 2, 2, 4]);
+  assert.throws(() => new ViewCapGovernor({ maxHz: 1, minHz: 2 }), RangeError);
 });

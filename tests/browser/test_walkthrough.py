@@ -189,11 +189,26 @@ def test_clinician_walks_a_session_from_sign_in_to_history(
         # browser process), signed in by the ticket in its path (no cookie goes there).
         port = urlsplit(page.url).port
         expect(page.get_by_test_id("viewer-frame")).to_have_attribute(
-            "src", re.compile(rf"^http://localhost:{port}/viewer/t/s\d+\.[A-Za-z0-9_-]{{43}}/$")
+            "src",
+            re.compile(
+                rf"^http://localhost:{port}/viewer/t/s\d+\.[A-Za-z0-9_-]{{43}}/\?fixedDpr=0\.75$"
+            ),
         )
         expect(page.get_by_test_id("viewer")).to_have_attribute("data-cross-site", "true")
         frame = page.frame_locator("[data-testid=viewer-frame]")
         expect(frame.locator("canvas").first).to_be_attached(timeout=30_000)
+        # Software WebGL here (no GPU): viser draws at 3/4 of the canvas' CSS pixels.
+        # (viser's WebGL canvas, from its own test hook: not its 0×0 2-D overlay canvas)
+        gl_canvas = (
+            "() => { const c = (window.__viserMutable || {}).canvas;"
+            " return c ? [c.width, c.clientWidth] : [0, 0]; }"
+        )
+        body, deadline = frame.locator("body"), time.monotonic() + 30.0
+        width_px, css_px = 0, 0
+        while width_px == 0 and time.monotonic() < deadline:  # sized after its first layout
+            page.wait_for_timeout(200)
+            width_px, css_px = body.evaluate(gl_canvas)
+        assert css_px > 0 and abs(width_px / css_px - 0.75) < 0.01, (width_px, css_px)
         deadline = time.monotonic() + 30.0
         while len(viewer_messages) < 10 and time.monotonic() < deadline:
             page.wait_for_timeout(200)

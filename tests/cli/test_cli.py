@@ -80,6 +80,8 @@ def test_csv_has_a_header_with_units_and_one_row_per_tick(
         (["simulate", "--set", "oops"], "NAME=VALUE"),
         (["simulate", "--duration", "-3"], "--duration"),
         (["simulate", "--rate", "50"], "control.rate_hz"),
+        (["bench", "dashboard", "--busy", "99"], "--busy = 99 is out of range"),
+        (["bench", "dashboard", "--busy", "-1"], "--busy = -1 is out of range"),
     ],
 )
 def test_bad_input_is_one_line_and_exit_2(

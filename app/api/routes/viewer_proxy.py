@@ -85,11 +85,13 @@ ESTOP_BRIDGE = (
 # And the frame caps itself, as the live page caps a same-origin frame: in its own process
 # it no longer blocks the page's thread, but without a GPU every frame it draws is still
 # software WebGL in the browser's one GPU process, which composites the page's frames too.
+# The live page lowers or raises that cap by message, from how smoothly its plots run
+# (``ViewCapGovernor`` in static/js/frame-cap.js).
 SOFTWARE_VIEW_HZ = 4
 FRAME_CAP = (
-    b'<script type="module">import{capAnimationFrames,isSoftwareRenderer,webglRenderer}'
-    b'from"/ui/js/frame-cap.js";if(isSoftwareRenderer(webglRenderer()))'
-    b"capAnimationFrames(window,%d);</script>" % SOFTWARE_VIEW_HZ
+    b'<script type="module">import{acceptCapFromParent,capAnimationFrames,isSoftwareRenderer,'
+    b'webglRenderer}from"/ui/js/frame-cap.js";if(isSoftwareRenderer(webglRenderer()))'
+    b"{capAnimationFrames(window,%d);acceptCapFromParent(window);}</script>" % SOFTWARE_VIEW_HZ
 )
 
 

@@ -7,7 +7,7 @@ import { auth } from "../auth.js";
 import { fmt, h, fill } from "../dom.js";
 import { DRIVE_KEYS, startDriving } from "../drive.js";
 import { watchFrameForEstop } from "../estop.js";
-import { capAnimationFrames, isSoftwareRenderer, webglRenderer } from "../frame-cap.js";
+import { CAP_MESSAGE, SOFTWARE_VIEW_DPR, ViewCapGovernor, capAnimationFrames, isSoftwareRenderer, webglRenderer, withFixedDpr } from "../frame-cap.js";
 import { CLEAR_STEPS, describeFault } from "../faults.js";
 import { drawMarker, drawScenario } from "../scenario-map.js";
 
@@ -130,6 +130,7 @@ const VIEWER_PREF = "wheelsim.viewer";
  */
 export const SOFTWARE_VIEW_HZ = 4;
 const EMBED_RECHECK_MS = 30_000;
+const GOVERN_MS = 1000;
 
 /**
  * The 3-D view, embedded from the address GET /api/viewer/embed gives: by default from the
@@ -147,21 +148,61 @@ export function viewerPanel(query) {
   const toggle = h("input", { type: "checkbox", id: "viewer-toggle", "data-testid": "viewer-toggle", checked: wanted });
   watchFrameForEstop(frame);
   const renderer = webglRenderer();
-  const capHz = isSoftwareRenderer(renderer) ? SOFTWARE_VIEW_HZ : 0;
+  const software = isSoftwareRenderer(renderer);
+  const capHz = software ? SOFTWARE_VIEW_HZ : 0;
+  // Software WebGL: viser draws at a fixed three quarters of the frame's CSS pixels.
+  const address = (url) => withFixedDpr(url, software ? SOFTWARE_VIEW_DPR : 0, location.href);
+  // The cap the view draws at: SOFTWARE_VIEW_HZ, then what the governor decides.
+  const governor = capHz ? new ViewCapGovernor({ maxHz: capHz }) : null;
+  const applyCap = () => {
+    if (!governor || frame.getAttribute("src") === "about:blank") return;
+    const hz = governor.hz;
+    const box = el.querySelector("#viewer");
+    box.dataset.frameCapHz = String(hz);
+    box.dataset.frameCapLowestHz = String(governor.lowestHz);
+    box.dataset.frameCapChanges = String(governor.changes);
+    let same = null;
+    try {
+      same = frame.contentWindow.__wheelsimFrameCap ? frame.contentWindow : null;
+    } catch {
+      /* another site: it caps itself (the proxy's script) and takes our messages */
+    }
+    if (same) same.__wheelsimFrameCap.setHz(hz);
+    else if (frame.contentWindow) frame.contentWindow.postMessage({ type: CAP_MESSAGE, hz }, new URL(frame.src).origin);
+  };
   frame.addEventListener("load", () => {
     if (!capHz || frame.getAttribute("src") === "about:blank") return;
     try {
-      capAnimationFrames(frame.contentWindow, capHz);
+      capAnimationFrames(frame.contentWindow, governor.hz);
     } catch {
       /* not same-origin: nothing of the frame's runs on our thread */
     }
+    applyCap(); // a cross-site frame starts at SOFTWARE_VIEW_HZ: tell it where we are
   });
+  // The plots first (ViewCapGovernor): fed the plots' frames of each second the page shows.
+  let govern = 0;
+  const followPlots = (plotFrames) => {
+    if (!governor) return;
+    let frames0 = plotFrames();
+    let since = performance.now();
+    govern = setInterval(() => {
+      const now = performance.now();
+      const frames = plotFrames();
+      const seconds = (now - since) / 1000;
+      const fps = (frames - frames0) / seconds;
+      frames0 = frames;
+      since = now;
+      if (document.hidden || !toggle.checked || seconds > 2.5) return; // asleep, not slow
+      const before = governor.hz;
+      if (governor.update(fps) !== before) applyCap();
+    }, GOVERN_MS);
+  };
   const el = h("section", { class: "card viewer-panel", "aria-labelledby": "viewer-title" },
     h("div", { class: "panel-head" },
       h("h2", { id: "viewer-title" }, "3-D view"),
       h("a", { href: "/viewer/", target: "_blank", rel: "noopener", id: "viewer-fullscreen", "data-testid": "viewer-fullscreen" }, "Full screen (new tab)")),
     h("label", { class: "checkbox viewer-toggle", for: "viewer-toggle" }, toggle, " Show the 3-D view here"),
-    h("div", { id: "viewer", "data-testid": "viewer", class: "viewer", "data-webgl-renderer": renderer, "data-frame-cap-hz": capHz }, frame, note));
+    h("div", { id: "viewer", "data-testid": "viewer", class: "viewer", "data-webgl-renderer": renderer, "data-frame-cap-hz": capHz, "data-view-dpr": software ? SOFTWARE_VIEW_DPR : "" }, frame, note));
   // Asked again every EMBED_RECHECK_MS: after a restart of the app the old ticket is dead
   // (its key is drawn at start-up) while this page's login lives on; a new address reloads
   // the frame. The same login and key give the same address: no reload.
@@ -169,10 +210,10 @@ export function viewerPanel(query) {
     if (!toggle.checked) return;
     const box = el.querySelector("#viewer");
     box.dataset.crossSite = String(reply.cross_site);
-    if (reply.cross_site) box.dataset.frameCapHz = "0"; // its frames are not ours to cap
-    if (frame.getAttribute("src") !== reply.url) frame.src = reply.url;
+    const url = address(reply.url);
+    if (frame.getAttribute("src") !== url) frame.src = url;
   }).catch(() => {
-    if (toggle.checked && frame.getAttribute("src") === "about:blank") frame.src = "/viewer/";
+    if (toggle.checked && frame.getAttribute("src") === "about:blank") frame.src = address("/viewer/");
   });
   const recheck = setInterval(() => {
     if (!frame.isConnected) clearInterval(recheck);
@@ -201,7 +242,11 @@ export function viewerPanel(query) {
     show(toggle.checked);
   });
   show(wanted);
-  return { el };
+  const stop = () => {
+    clearInterval(govern);
+    clearInterval(recheck);
+  };
+  return { el, followPlots, stop, governor };
 }
 
 // ---- route map ----------------------------------------------------------------------

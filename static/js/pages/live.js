@@ -205,6 +205,7 @@ export async function mount(root, ctx) {
       if (map) map.update(latest, OPEN_STATES.has(session.state));
     }
   });
+  viewer.followPlots(plots.frames);
   windowSel.addEventListener("change", () => plots.setWindow(Number(windowSel.value)));
   plots.setWindow(Number(windowSel.value));
 
@@ -217,6 +218,7 @@ export async function mount(root, ctx) {
   const poll = setInterval(refresh, POLL_MS);
   ctx.onCleanup(() => {
     plots.stop();
+    viewer.stop();
     drive.stop();
     if (map) map.stop();
     unsubscribe();
