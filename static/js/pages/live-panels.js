@@ -123,10 +123,11 @@ const VIEWER_PREF = "wheelsim.viewer";
  * The embedded view's frame-rate cap [1/s] where WebGL is rendered on the CPU (no usable
  * GPU). Each frame the view renders then holds the page's main thread for 0.1–0.15 s: the
  * compositor reads the frame's pixels back and waits for the software rasterizer, which
- * runs on one thread of the GPU process. Measured (`wheelsim bench dashboard`, 2 cores):
- * uncapped the view managed ~5 frames a second and the plots as many; capped at 4 Hz the
- * plots draw 21 a second (the quietest second 10). With a GPU the view is uncapped, and
- * the full-screen tab is always viser's own.
+ * runs on one thread of the GPU process. Measured (`wheelsim bench dashboard`, 2 cores,
+ * 2026-12-13, same-origin): uncapped the view managed ~5 frames a second and the plots as
+ * many; capped at 4 Hz the plots drew 21 a second. It is the cap the view starts at: the
+ * governor (ViewCapGovernor) lowers it while the plots suffer. With a GPU the view is
+ * uncapped, and the full-screen tab is always viser's own.
  */
 export const SOFTWARE_VIEW_HZ = 4;
 const EMBED_RECHECK_MS = 30_000;
