@@ -148,7 +148,9 @@ EMBED_JS = """() => {
            src: document.getElementById("viewer-frame").getAttribute("src"),
            askedHz: d.frameCapHz ? Number(d.frameCapHz) : null,
            lowestHz: d.frameCapLowestHz ? Number(d.frameCapLowestHz) : null,
-           capChanges: d.frameCapChanges ? Number(d.frameCapChanges) : 0 };
+           capChanges: d.frameCapChanges ? Number(d.frameCapChanges) : 0,
+           capChangedMs: d.frameCapChangedMs ? Number(d.frameCapChangedMs) : null,
+           pageNowMs: performance.now() };
 }"""
 
 
@@ -329,6 +331,10 @@ def _view(v0: dict[str, Any], v1: dict[str, Any]) -> dict[str, Any]:
         "cap_asked_hz": v1["askedHz"],  # what the page's governor asks for, at the end
         "cap_lowest_hz": v1["lowestHz"],  # since the page opened
         "cap_changes": v1["capChanges"],
+        # > 0: the governor's last change came this long before the row began; < 0 inside it
+        "cap_last_change_before_row_s": (
+            (v0["pageNowMs"] - v1["capChangedMs"]) / 1e3 if v1["capChangedMs"] else None
+        ),
         "webgl_renderer": v1["renderer"],
         "cross_site": v1["crossSite"],
         "frame_src_origin": urlsplit(v1["src"]).netloc or "(same origin)",
@@ -474,7 +480,9 @@ def report_rows(out: dict[str, Any]) -> list[tuple[Any, ...]]:
     def governor(v: dict[str, Any]) -> str:
         if v["cap_lowest_hz"] is None:
             return "none"
-        return f"{v['cap_lowest_hz']:g} Hz / {v['cap_changes']}"
+        before = v["cap_last_change_before_row_s"]
+        when = f", last {before:.1f} s before the row" if before is not None else ""
+        return f"{v['cap_lowest_hz']:g} Hz / {v['cap_changes']}{when}"
 
     rows: list[tuple[Any, ...]] = [
         ("plot frames per second: p50", *page(lambda r: r["fps"]["p50"])),

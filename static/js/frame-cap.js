@@ -113,40 +113,49 @@ export function acceptCapFromParent(win) {
  * "The plots first": how often a software-rendered 3-D view may draw, from how smoothly the
  * live page's plots run. Without a GPU each frame the view draws is rasterized on the CPU,
  * in the browser's one GPU process that also composites the page, so on a busy machine the
- * view's frames come out of the plots' (README, *Dashboard*: under a competing busy
- * process, a 4 Hz view left the plots 22–33 frames a second with seconds of none, a 1 Hz
- * view 55). Fed the plots' frames of each whole second, it halves the view's cap (down to
+ * view's frames come out of the plots' (measured 2026-12-21 with a process spinning on one
+ * of two cores: a view held at 4 Hz left the plots 22–33 frames a second, with whole seconds
+ * of none; held at 1 Hz, 55). Fed the plots' frames of each whole second, it halves the view's cap (down to
  * `minHz`) after a second under `lowFps` (or 3/4 of the best second seen, on a slower
  * display), and doubles it (up to `maxHz`) after `recoverS` seconds in a row at 90 % of the
- * best second (and 5 above the low mark). A second the page was hidden (no frames by
- * design) is not fed.
+ * best second (and 5 above the low mark). A raise the plots could not afford — a drop
+ * within `2 × recoverS` seconds of it — doubles the wait before the next raise, up to
+ * `maxRecoverS`, so a machine that stays busy does not see-saw. A second the page was
+ * hidden (no frames by design) is not fed.
  */
 export class ViewCapGovernor {
-  constructor({ maxHz = 4, minHz = 0.5, lowFps = 40, recoverS = 5 } = {}) {
+  constructor({ maxHz = 4, minHz = 0.5, lowFps = 40, recoverS = 5, maxRecoverS = 80 } = {}) {
     checkHz(maxHz);
     checkHz(minHz);
     if (minHz > maxHz) throw new RangeError(`minHz ${minHz} is above maxHz ${maxHz}`);
-    Object.assign(this, { maxHz, minHz, lowFps, recoverS });
+    Object.assign(this, { maxHz, minHz, lowFps, recoverS, maxRecoverS });
     this.hz = maxHz;
     this.lowestHz = maxHz;
     this.changes = 0;
     this.bestFps = 0;
     this.calmS = 0;
+    this.waitS = recoverS; // smooth seconds in a row before the next raise
+    this.sinceRaiseS = Infinity;
   }
 
   /** One whole second with `fps` plot frames; returns the view's cap [1/s] from now. */
   update(fps) {
     this.bestFps = Math.max(this.bestFps, fps);
+    this.sinceRaiseS += 1;
     const low = Math.min(this.lowFps, 0.75 * this.bestFps);
     const smooth = Math.max(low + 5, 0.9 * this.bestFps);
     const before = this.hz;
     if (fps < low) {
       this.calmS = 0;
       this.hz = Math.max(this.minHz, this.hz / 2);
+      if (this.hz !== before && this.sinceRaiseS <= 2 * this.recoverS) {
+        this.waitS = Math.min(this.maxRecoverS, 2 * this.waitS);
+      }
     } else if (fps >= smooth) {
       this.calmS += 1;
-      if (this.calmS >= this.recoverS) {
+      if (this.calmS >= this.waitS && this.hz < this.maxHz) {
         this.calmS = 0;
+        this.sinceRaiseS = 0;
         this.hz = Math.min(this.maxHz, this.hz * 2);
       }
     } else {

@@ -199,3 +199,23 @@ test("ViewCapGovernor on a 30 Hz display: low means under 22.5 (3/4 of 30), smoo
   assert.deepEqual([27, 28, 28, 28, 28, 28].map((fps) => g.update(fps)), [2, 2, 2, 2, 2, 4]);
   assert.throws(() => new ViewCapGovernor({ maxHz: 1, minHz: 2 }), RangeError);
 });
+
+test("ViewCapGovernor: a raise the plots cannot afford doubles the wait for the next (≤ 80 s)", () => {
+  const g = new ViewCapGovernor({ maxHz: 4, minHz: 0.5 });
+  g.update(60);
+  g.update(20); // 2 Hz
+  const smooth = (n) => Array(n).fill(60).map((fps) => g.update(fps));
+  assert.equal(smooth(5).at(-1), 4); // raised after 5 s
+  assert.equal(g.update(20), 2); // dropped 1 s after the raise: the next wait is 10 s
+  assert.equal(g.waitS, 10);
+  assert.equal(smooth(9).at(-1), 2);
+  assert.equal(g.update(60), 4); // the 10th smooth second
+  for (let i = 0; i < 11; i++) g.update(60); // survived 11 s (> 2 × 5): no backoff
+  assert.equal(g.update(20), 2);
+  assert.equal(g.waitS, 10);
+  for (const expected of [20, 40, 80, 80]) {
+    smooth(g.waitS); // raised
+    g.update(20); // and dropped at once
+    assert.equal(g.waitS, expected);
+  }
+});

@@ -195,7 +195,10 @@ export function viewerPanel(query) {
       since = now;
       if (document.hidden || !toggle.checked || seconds > 2.5) return; // asleep, not slow
       const before = governor.hz;
-      if (governor.update(fps) !== before) applyCap();
+      if (governor.update(fps) !== before) {
+        el.querySelector("#viewer").dataset.frameCapChangedMs = String(Math.round(now));
+        applyCap();
+      }
     }, GOVERN_MS);
   };
   const el = h("section", { class: "card viewer-panel", "aria-labelledby": "viewer-title" },
