@@ -188,15 +188,15 @@ BUSY_CODE = "import time\nend = time.monotonic() + {s}\nwhile time.monotonic() <
 
 
 @contextlib.contextmanager
-def busy_processes(count: int) -> Iterator[list[int]]:
-    """``count`` Python processes spinning at normal priority (their pids) for the block:
-    the busy machine the governor of the view's frame rate is for, made on purpose."""
+def busy_processes(count: int) -> Iterator[None]:
+    """``count`` Python processes spinning at normal priority for the block: the busy
+    machine the governor of the view's frame rate is for, made on purpose."""
     procs = [
         subprocess.Popen([sys.executable, "-c", BUSY_CODE.format(s=BUSY_MAX_S)])
         for _ in range(count)
     ]
     try:
-        yield [p.pid for p in procs]
+        yield
     finally:
         for p in procs:
             p.kill()

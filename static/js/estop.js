@@ -24,7 +24,10 @@ export function setupEstop(buttonEl, statusElement, onSignedOut) {
   setInterval(refresh, 250);
 }
 
-/** Also listen for Escape inside a same-origin frame (the 3-D view). */
+/**
+ * Also listen for Escape inside a same-origin frame (the 3-D view). Returns a function that
+ * stops listening to the frame's posted key (a same-origin frame's listener goes with it).
+ */
 export function watchFrameForEstop(frame) {
   const attach = () => {
     try {
@@ -37,7 +40,7 @@ export function watchFrameForEstop(frame) {
   // A frame from another site (the 3-D view in its own browser process) cannot be
   // listened to: its page posts the Escape key instead (ESTOP_BRIDGE in
   // app/api/routes/viewer_proxy.py). Only our frame, only from the origin it was loaded from.
-  window.addEventListener("message", (event) => {
+  const onMessage = (event) => {
     if (event.source !== frame.contentWindow || !event.data || event.data.type !== "wheelsim-estop-key") return;
     let origin = "";
     try {
@@ -47,7 +50,9 @@ export function watchFrameForEstop(frame) {
     }
     if (event.origin !== origin) return;
     pressEstop("Escape key");
-  });
+  };
+  window.addEventListener("message", onMessage);
+  return () => window.removeEventListener("message", onMessage);
 }
 
 function onKey(event) {

@@ -147,7 +147,7 @@ export function viewerPanel(query) {
   const frame = h("iframe", { src: "about:blank", id: "viewer-frame", "data-testid": "viewer-frame", title: "3-D view of the rig and the route" });
   const note = h("p", { class: "viewer-note", id: "viewer-note", hidden: true, role: "status" });
   const toggle = h("input", { type: "checkbox", id: "viewer-toggle", "data-testid": "viewer-toggle", checked: wanted });
-  watchFrameForEstop(frame);
+  const unwatchEstop = watchFrameForEstop(frame);
   const renderer = webglRenderer();
   const software = isSoftwareRenderer(renderer);
   const capHz = software ? SOFTWARE_VIEW_HZ : 0;
@@ -155,13 +155,17 @@ export function viewerPanel(query) {
   const address = (url) => withFixedDpr(url, software ? SOFTWARE_VIEW_DPR : 0, location.href);
   // The cap the view draws at: SOFTWARE_VIEW_HZ, then what the governor decides.
   const governor = capHz ? new ViewCapGovernor({ maxHz: capHz }) : null;
+  const box = h("div", { id: "viewer", "data-testid": "viewer", class: "viewer", "data-webgl-renderer": renderer }, frame, note);
+  // What the governor asks for, for the bench and a curious clinician's dev tools.
+  const publishCap = (changedMs) => Object.assign(box.dataset, {
+    frameCapHz: String(governor ? governor.hz : 0),
+    ...(governor && { frameCapLowestHz: String(governor.lowestHz), frameCapChanges: String(governor.changes) }),
+    ...(changedMs !== undefined && { frameCapChangedMs: String(Math.round(changedMs)) }),
+  });
+  publishCap();
   const applyCap = () => {
     if (!governor || frame.getAttribute("src") === "about:blank") return;
     const hz = governor.hz;
-    const box = el.querySelector("#viewer");
-    box.dataset.frameCapHz = String(hz);
-    box.dataset.frameCapLowestHz = String(governor.lowestHz);
-    box.dataset.frameCapChanges = String(governor.changes);
     let same = null;
     try {
       same = frame.contentWindow.__wheelsimFrameCap ? frame.contentWindow : null;
@@ -195,10 +199,9 @@ export function viewerPanel(query) {
       since = now;
       if (document.hidden || !toggle.checked || seconds > 2.5) return; // asleep, not slow
       const before = governor.hz;
-      if (governor.update(fps) !== before) {
-        el.querySelector("#viewer").dataset.frameCapChangedMs = String(Math.round(now));
-        applyCap();
-      }
+      if (governor.update(fps) === before) return;
+      publishCap(now);
+      applyCap();
     }, GOVERN_MS);
   };
   const el = h("section", { class: "card viewer-panel", "aria-labelledby": "viewer-title" },
@@ -206,13 +209,12 @@ export function viewerPanel(query) {
       h("h2", { id: "viewer-title" }, "3-D view"),
       h("a", { href: "/viewer/", target: "_blank", rel: "noopener", id: "viewer-fullscreen", "data-testid": "viewer-fullscreen" }, "Full screen (new tab)")),
     h("label", { class: "checkbox viewer-toggle", for: "viewer-toggle" }, toggle, " Show the 3-D view here"),
-    h("div", { id: "viewer", "data-testid": "viewer", class: "viewer", "data-webgl-renderer": renderer, "data-frame-cap-hz": capHz, "data-view-dpr": software ? SOFTWARE_VIEW_DPR : "" }, frame, note));
+    box);
   // Asked again every EMBED_RECHECK_MS: after a restart of the app the old ticket is dead
   // (its key is drawn at start-up) while this page's login lives on; a new address reloads
   // the frame. The same login and key give the same address: no reload.
   const embed = () => api("GET", "/api/viewer/embed").then((reply) => {
     if (!toggle.checked) return;
-    const box = el.querySelector("#viewer");
     box.dataset.crossSite = String(reply.cross_site);
     const url = address(reply.url);
     if (frame.getAttribute("src") !== url) frame.src = url;
@@ -220,8 +222,7 @@ export function viewerPanel(query) {
     if (toggle.checked && frame.getAttribute("src") === "about:blank") frame.src = address("/viewer/");
   });
   const recheck = setInterval(() => {
-    if (!frame.isConnected) clearInterval(recheck);
-    else if (toggle.checked) embed();
+    if (toggle.checked) embed();
   }, EMBED_RECHECK_MS);
   const show = (on) => {
     if (!on) {
@@ -249,8 +250,9 @@ export function viewerPanel(query) {
   const stop = () => {
     clearInterval(govern);
     clearInterval(recheck);
+    unwatchEstop();
   };
-  return { el, followPlots, stop, governor };
+  return { el, followPlots, stop };
 }
 
 // ---- route map ----------------------------------------------------------------------
