@@ -42,6 +42,7 @@ from __future__ import annotations
 import math
 import time
 from collections.abc import Callable
+from contextlib import AbstractContextManager, nullcontext
 from dataclasses import asdict, dataclass
 from typing import Any
 
@@ -163,6 +164,7 @@ def run_calibration(
     rate_hz: float = 1000.0,
     clock: Callable[[], float] | None = None,
     abort: Callable[[], str] | None = None,
+    hold: Callable[[], AbstractContextManager[object]] | None = None,
 ) -> CalibrationResult:
     """Run the sweep on ``driver`` and identify both sides; the motors end at zero torque.
 
@@ -171,7 +173,9 @@ def run_calibration(
     as the control loop does. ``wheel_radius_m`` is checked only: the rim-equivalent model
     needs no wheel geometry (it is identified, not computed). ``abort`` is polled every
     tick (the live loop passes its e-stop/stop check); a non-empty reason stops the sweep
-    with the motors at zero and raises :class:`CalibrationError`.
+    with the motors at zero and raises :class:`CalibrationError`. ``hold``, if given, is
+    entered after the sweep's motors-off and around the fit (the live loop keeps a serial
+    board's watchdog fed with it: :func:`engine.live.link_hold.link_held`).
     """
     if not (math.isfinite(rate_hz) and rate_hz > 0.0):
         raise ValueError(f"rate_hz must be positive, got {rate_hz!r}")
@@ -182,11 +186,12 @@ def run_calibration(
     finally:
         driver.safe_stop()
     lag_s, limit_n = rig.motor_lag_s, rig.rim_force_limit_n
-    try:
-        left = _identify("left", t, p_l, _applied_force(t, f_l, r_l, lag_s, limit_n))
-        right = _identify("right", t, p_r, _applied_force(t, f_r, r_r, lag_s, limit_n))
-    except np.linalg.LinAlgError as exc:
-        raise CalibrationError(f"the sweep's data could not be fitted ({exc})") from None
+    with hold() if hold is not None else nullcontext():
+        try:
+            left = _identify("left", t, p_l, _applied_force(t, f_l, r_l, lag_s, limit_n))
+            right = _identify("right", t, p_r, _applied_force(t, f_r, r_r, lag_s, limit_n))
+        except np.linalg.LinAlgError as exc:
+            raise CalibrationError(f"the sweep's data could not be fitted ({exc})") from None
     return CalibrationResult(left, right, float(t[-1] - t[0]))
 
 

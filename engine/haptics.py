@@ -34,6 +34,12 @@ from engine.observer import RimForceObserver, RimModel
 from engine.params import SimParams
 from engine.speed_control import LqrSpeedController, PidSpeedController, SpeedController
 
+MAX_SAMPLE_AGE_S = 0.01
+"""A fresh rig sample older than this at its tick (a board that stalled, then sent) is not
+compared with the estimate but bridged by the model like a stale one: the shift p̂ − v̂·age
+leaves out ½·a·age², 25 µm at 0.5 m/s² and 10 ms (ten periods; half the serial link
+timeout), and grows with the square of the age."""
+
 _new_command = tuple.__new__  # skips the NamedTuple's Python-level __new__ in the loop
 # Defaults of any RigCommand fields after the two motor torques (e.g. platform set-points).
 _COMMAND_TAIL: tuple[object, ...] = tuple(
@@ -159,8 +165,13 @@ class HapticRenderer:
         self.target_right_mps = right
         self._seq = sensors.seq
 
-    def update(self, sensors: RigSensors) -> RigCommand:
-        """One tick: returns the motor torques to hold until the next tick."""
+    def update(self, sensors: RigSensors, sample_age_s: float = 0.0) -> RigCommand:
+        """One tick: returns the motor torques to hold until the next tick.
+
+        ``sample_age_s``: the tick's time minus the sample's (``sensors.t_s``) [s]; 0 on the
+        simulated rig, either sign over a serial link (its driver reports how much earlier
+        or later than usual the board sampled). A fresh sample more than
+        :data:`MAX_SAMPLE_AGE_S` off is bridged by the model like a stale one."""
         fpt = self._force_per_torque
         avg = self._lag_avg
         decay = self._lag_decay
@@ -179,11 +190,11 @@ class HapticRenderer:
         self._lagged_right_n = end_r
         obs_l = self.obs_left
         obs_r = self.obs_right
-        if sensors.seq != self._seq:
+        if sensors.seq != self._seq and -MAX_SAMPLE_AGE_S <= sample_age_s <= MAX_SAMPLE_AGE_S:
             f_left += sensors.motor_left_torque_nm * fpt - end_l
             f_right += sensors.motor_right_torque_nm * fpt - end_r
-            obs_l.update(sensors.encoder_left_counts * self._step_m, f_left)
-            obs_r.update(sensors.encoder_right_counts * self._step_m, f_right)
+            obs_l.update(sensors.encoder_left_counts * self._step_m, f_left, sample_age_s)
+            obs_r.update(sensors.encoder_right_counts * self._step_m, f_right, sample_age_s)
         else:  # no new reading this period (a lost or late frame): the model alone, for
             # the encoder and for the drive's reported torque (the old one is stale too)
             obs_l.predict(f_left)

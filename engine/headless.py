@@ -150,7 +150,7 @@ def run_rendered(
                 sensors = platform.correct(sensors)
                 pos = sensors.actuator_positions_m
                 pitch, roll = platform.measure(pos)
-                command = update(sensors)
+                command = update(sensors, t - sensors.t_s)
                 setpoints = platform.to_rig(platform.update(chair))
                 command = motor_command(command[0], command[1], setpoints)
                 targets = platform.targets
@@ -168,7 +168,7 @@ def run_rendered(
                     )
                 )
             else:
-                command = update(sensors)
+                command = update(sensors, t - sensors.t_s)
             write(command)
             speed_l, speed_r = driver.wheel_speed_mps
             tau_l, tau_r = torque(

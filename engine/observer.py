@@ -72,7 +72,9 @@ class RimForceObserver:
         self.hand_force_rate_nps = 0.0
         self.impulse_force_n = 0.0
 
-    def update(self, measured_position_m: float, motor_force_n: float) -> None:
+    def update(
+        self, measured_position_m: float, motor_force_n: float, sample_age_s: float = 0.0
+    ) -> None:
         """Predict over the last period with the motor force that acted, then correct.
 
         ``motor_force_n`` is the mean rim force of the motor over the last period [N]. After
@@ -80,9 +82,17 @@ class RimForceObserver:
         ``hand_force_rate_nps`` its slope; ``impulse_force_n`` is the momentum-consistent
         mean hand force over the period (module docstring): the predicted ramp's mean
         f + ḟ dt/2 plus m̂ l_v ν/dt, the speed correction expressed as a force.
+
+        ``sample_age_s``: how long before the end of the period the position was sampled
+        (a serial board samples when a COMMAND arrives or on its own clock, not on the
+        host's tick). The measurement is compared with the estimate at its own time,
+        p̂ − v̂·age: taken as of the tick, a sample 0.95 then 1.1 ms apart reads as a speed
+        step of ±15 % (seen over the board emulator; docs/serial-protocol.md). 0 on the
+        simulated rig, whose samples are the tick's: the update is then bit for bit the
+        plain one.
         """
         self.predict(motor_force_n)
-        innovation = measured_position_m - self.position_m
+        innovation = measured_position_m - (self.position_m - self.speed_mps * sample_age_s)
         self.position_m += self._l_pos * innovation
         self.speed_mps += self._l_vel * innovation
         self.hand_force_n += self._l_force * innovation

@@ -46,6 +46,12 @@ DEFAULT_BAUDRATE = 2_000_000
 _READ_CHUNK = 4096
 _HELLO_RETRY_S = 0.1
 _new_record = tuple.__new__
+PHASE_GAIN = 1.0 / 256.0
+"""Share of each fresh sample's (caller's time − board time) that moves the usual phase
+between the caller's ticks and the board's samples: a mean over ~0.26 s at 1 kHz."""
+PHASE_RESET_S = 0.005
+"""A fresh sample whose phase is this far from the usual one (a stalled or restarted
+clock; the caller's time jumped) restarts the usual phase from it."""
 _BOARD_FAULT_NAMES = {
     code: (f"board_{name}" if name else "") for code, name in BOARD_FAULTS.items()
 }
@@ -113,7 +119,8 @@ class SerialRigDriver:
         self._seq = 0
         self._state: State | None = None
         self._state_at_s = -math.inf
-        self._clock_offset_s = math.inf
+        self._phase_s = math.nan  # the usual (caller's time − board time) of a fresh sample
+        self._phase_seq = -1  # the STATE that last moved it
         self._port_error = ""
         self._closed = False
         self.board_id = 0
@@ -220,13 +227,6 @@ class SerialRigDriver:
             return
         self._state = state
         self._state_at_s = now_s
-        # Board clock → host clock: the smallest (arrival − board time) seen is the offset
-        # with the least transport delay; let it creep up slowly for clock drift. ``now_s``
-        # must be no earlier than the frame's arrival (taken after the read that returned
-        # it), or one frame stamped before a preemption drags the offset below the true
-        # one and every later sample time moves by that much.
-        offset = now_s - state.board_time_us * 1e-6
-        self._clock_offset_s = min(self._clock_offset_s + 1e-7, offset)
 
     def _drain(self) -> None:
         port = self._port
@@ -252,10 +252,18 @@ class SerialRigDriver:
     def read(self, t_s: float) -> RigSensors:
         """Drain the port (never blocks) and report the newest valid STATE at ``t_s`` [s].
 
-        ``t_s`` is the caller's time of this call; the sample's own time is reported on the
-        caller's clock as ``t_s`` minus the sample's age when the call began (not when the
-        drain ended: a preemption inside the call must not move the sample back in time)."""
-        entered_s = self._clock()
+        ``t_s`` is the caller's time of this tick. The sample's own time is reported on the
+        caller's clock as the board's time plus the *usual* phase between the two clocks (a
+        slow mean of t_s − board time over fresh samples, :data:`PHASE_GAIN`): a sample
+        taken earlier or later than usual relative to the tick — the board's own 1 kHz
+        STATE when a COMMAND came late, one STATE not yet arrived — is reported that much
+        earlier or later than ``t_s``, to the board's µs, and a stale one a tick older per
+        tick. The usual delay itself is not in it (a sample's time is ``t_s`` on average):
+        no host clock can tell transport from waiting in the port's buffer. Both the
+        calibration's fit and the observer need only these deviations; an estimate of
+        the transport delay from the least (arrival − board time) jumped by 0.15 ms
+        whenever a frame happened to be read the moment it arrived, and a rendered rim
+        felt each jump as a force spike (docs/serial-protocol.md)."""
         if not self._port_error and not self._closed:
             try:
                 self._drain()
@@ -274,11 +282,16 @@ class SerialRigDriver:
         else:
             fault = _BOARD_FAULT_NAMES[state.fault_code]
             self._link_was_lost = False
-        # Report the sample's own time on the caller's clock: t_s minus the sample's age at
-        # the call's start (a STATE that arrived during this drain is younger than the call:
-        # reported at t_s, at most the drain's duration early).
-        age_s = entered_s - (state.board_time_us * 1e-6 + self._clock_offset_s)
-        sample_t_s = t_s - max(age_s, 0.0) if age_s < 1.0 else t_s
+        board_s = state.board_time_us * 1e-6
+        if state.seq != self._phase_seq:  # a fresh sample moves the usual phase
+            self._phase_seq = state.seq
+            phase = t_s - board_s
+            usual = self._phase_s
+            if usual == usual and -PHASE_RESET_S < phase - usual < PHASE_RESET_S:
+                self._phase_s = usual + PHASE_GAIN * (phase - usual)
+            elif math.isfinite(phase):  # the first sample, or a clock that jumped
+                self._phase_s = phase
+        sample_t_s = board_s + self._phase_s
         return _new_record(
             RigSensors,
             (

@@ -24,6 +24,7 @@ from engine.calibration import CalibrationError, run_calibration
 from engine.chair import ChairState
 from engine.haptics import HapticRenderer
 from engine.live.channel import Channel, EngineStatus
+from engine.live.link_hold import link_held
 from engine.live.rtsched import JitterStats, sleep_until_ns
 from engine.params import SimParams
 from engine.platform import (
@@ -243,7 +244,8 @@ class LiveLoop:
         if self.on_load is None:
             return False, "load: not supported by this engine"
         try:
-            self.session = self.on_load(text)
+            with link_held(self.driver):  # building a session (its terrain) sends no COMMAND
+                self.session = self.on_load(text)
         except Exception as exc:  # untrusted input must never take the loop down
             return False, f"load failed: {exc}"
         return True, "loaded"
@@ -284,6 +286,7 @@ class LiveLoop:
                 rate_hz=1e9 / self.period_ns,
                 clock=clock,
                 abort=abort,
+                hold=lambda: link_held(self.driver),
             )
         except CalibrationError as exc:
             # A refused sweep latches a fault with its reason (the app and the telemetry
@@ -296,13 +299,16 @@ class LiveLoop:
             self._resume_clock(clock())
             return
         left, right = cal.rim_models()
-        session.renderer = HapticRenderer(session.params, session.scenario.terrain, left, right)
+        platform = self.platform
+        with link_held(self.driver):  # the controllers' design sends no COMMAND
+            renderer = HapticRenderer(session.params, session.scenario.terrain, left, right)
+            if platform is not None:
+                platform.begin_session(session.scenario.terrain)
+        session.renderer = renderer
         session.calibration = cal.to_dict()
         # ``homed`` follows once the platform has found its zero sensors and re-zeroed
         # (see _homing_step); a rig without actuators is there already.
-        platform = self.platform
         if platform is not None:
-            platform.begin_session(session.scenario.terrain)
             platform.start_homing()
         if not self.supervisor.level_setpoints_m:
             self.supervisor.handle("homed", clock())
@@ -408,7 +414,9 @@ class LiveLoop:
         elif state == "running" and renderer is not None:
             if sup.needs_resync:
                 self._resync(renderer, sensors)
-            proposed = renderer.update(sensors)
+            # The sample's age at this tick (a serial board's sample time is its own; the
+            # sim rig's is the tick's: 0).
+            proposed = renderer.update(sensors, t_s - sensors.t_s)
             if platform is not None:
                 proposed = motor_command(proposed[0], proposed[1], platform.update(renderer.chair))
                 if platform.warning:  # the first clipped target of the session

@@ -7,13 +7,14 @@ import threading
 import time
 from collections.abc import Iterator
 
+import numpy as np
 import pytest
 
 from drivers import driver_names, open_driver
 from drivers.base import RigCommand
 from drivers.serial import BoardEmulator, SerialLinkError, SerialRigDriver
 from drivers.serial.board import STROKE_M
-from drivers.serial.protocol import Command, decode_frame
+from drivers.serial.protocol import Command, State, decode_frame, encode_state
 
 
 @pytest.fixture
@@ -85,9 +86,10 @@ def test_sensors_come_from_the_newest_state(emu: BoardEmulator) -> None:
     d = SerialRigDriver(emu.path)
     try:
         settle(d, RigCommand(2.0, 2.0, (0.076, 0.076)), 20)
-        s = d.read(12.5)
-        # t_s is the sample's own time on the caller's clock: at most a little before 12.5 s.
-        assert 12.4 < s.t_s <= 12.5 and s.fault == "" and len(s.actuator_positions_m) == 2
+        now = time.monotonic()
+        s = d.read(now)
+        # t_s is the sample's own time on the caller's clock (settle's): within a tick or two.
+        assert abs(s.t_s - now) < 0.005 and s.fault == "" and len(s.actuator_positions_m) == 2
         assert s.seq > 10 and d.command_seq - d.echo_seq in (0, 1)  # the board keeps up
         assert d.board_id == emu.board.board_id
         assert set(d.stats) >= {"frames_ok", "crc_errors", "dropped_seq", "stale"}
@@ -141,3 +143,60 @@ def test_safe_stop_still_sends_motors_off_after_a_read_error(emu: BoardEmulator)
         d._port = real
     finally:
         d.close()
+
+
+class _ScriptedPort:
+    """Stands in for the port once the handshake is done: returns the bytes queued."""
+
+    def __init__(self) -> None:
+        self.queued = b""
+
+    def read(self, n: int) -> bytes:
+        out, self.queued = self.queued[:n], self.queued[n:]
+        return out
+
+    def write(self, data: bytes) -> int:
+        return len(data)
+
+    def flush(self) -> None:
+        pass
+
+    def close(self) -> None:
+        pass
+
+
+def test_sample_times_follow_the_board_clock_to_the_microsecond(emu: BoardEmulator) -> None:
+    """Each tick reads one STATE taken 0.3 ms before it, but every 10th one 0.4 ms later
+    (the board's own 1 kHz STATE when a COMMAND came late). The reported sample times are
+    the board's, shifted by one slowly moving phase: consecutive ones differ by the board's
+    own interval to within 2 µs, whenever the frames happen to be read; a tick with no new
+    STATE reports the same sample, a tick older; a jump of the caller's clock re-phases."""
+    d = SerialRigDriver(emu.path)
+    emu.stop()
+    port = _ScriptedPort()
+    d._port = port
+    seq0, board0_us = 1_000_000, 3_600_000_000
+    ticks = 2000
+    times: list[float] = []
+    boards: list[float] = []
+    for k in range(ticks):
+        late_us = 400 if k % 10 == 0 else 0
+        board_us = board0_us + 1000 * k - 300 + late_us
+        port.queued += encode_state(
+            State(seq0 + k, 0, board_us, 0, 0, 0.0, 0.0, 0, 0, 0, 0, (0.0, 0.0))
+        )
+        s = d.read(50.0 + 1e-3 * k)
+        times.append(s.t_s)
+        boards.append(board_us * 1e-6)
+    steps = np.diff(times) - np.diff(boards)
+    assert np.max(np.abs(steps)) < 2e-6
+    # On average a sample is reported at its tick (the usual delay is not knowable).
+    assert abs(np.mean(50.0 + 1e-3 * np.arange(ticks) - np.array(times))) < 5e-5
+    stale = d.read(50.0 + 1e-3 * ticks)  # nothing new arrived
+    assert stale.t_s == times[-1] and stale.seq == seq0 + ticks - 1
+    port.queued += encode_state(
+        State(seq0 + ticks, 0, board0_us + 1000 * ticks, 0, 0, 0.0, 0.0, 0, 0, 0, 0, (0.0, 0.0))
+    )
+    jumped = d.read(90.0)  # the caller's clock jumped 40 s: the phase restarts from it
+    assert jumped.t_s == pytest.approx(90.0, abs=1e-9)
+    d.close()

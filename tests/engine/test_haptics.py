@@ -206,3 +206,65 @@ def test_a_stale_reading_is_bridged_by_the_model_not_taken_as_a_stopped_rim() ->
     assert stale == 20_000 // 5
     assert lossy < 0.5
     assert lossy < 2.0 * clean + 0.1
+
+
+def test_observer_compares_a_sample_with_the_estimate_at_its_own_time() -> None:
+    """A rim at a constant 1 m/s (the motor balancing friction exactly), sampled 0.6 ms
+    before each tick but every 7th time 0.0 ms (a serial board's own STATE, taken later
+    than usual): told each sample's age, the observer's estimate stays exact; taken as of
+    the tick, the 0.6 mm timing step reads as a speed step of centimetres per second."""
+    model = RimModel(5.0, 1.0, 0.5)
+    dt, v = 1e-3, 1.0
+    gains = design_force_observer(5.0, dt, 40.0)
+    told = RimForceObserver(model, gains, dt)
+    blind = RimForceObserver(model, gains, dt)
+    told.reset(0.0, v)
+    blind.reset(0.0, v)
+    worst_told = worst_blind = 0.0
+    for k in range(1, 500):
+        age = 0.0 if k % 7 == 0 else 6e-4
+        p = v * (k * dt - age)  # the rim's position at the sample's own time
+        told.update(p, model.friction_n(v), age)
+        blind.update(p, model.friction_n(v))
+        worst_told = max(worst_told, abs(told.speed_mps - v), abs(told.hand_force_n) * 1e-3)
+        worst_blind = max(worst_blind, abs(blind.speed_mps - v))
+    assert worst_told < 1e-9
+    assert worst_blind > 0.05
+
+
+class _SampledLate:
+    """The sim rig read as a serial board samples it: 0.6 ms before the tick, but every
+    7th reading at the tick itself. ``honest``: the reading says when it was taken (as
+    the serial driver does); otherwise it claims the tick's time."""
+
+    def __init__(self, inner: SimRigDriver, honest: bool) -> None:
+        self.inner = inner
+        self.honest = honest
+        self.k = 0
+
+    def read(self, t_s: float):  # type: ignore[no-untyped-def]
+        self.k += 1
+        at = t_s if self.k % 7 == 0 else t_s - 6e-4
+        sensors = self.inner.read(at)
+        return sensors if self.honest else sensors._replace(t_s=t_s)
+
+    def __getattr__(self, name: str) -> object:
+        return getattr(self.inner, name)
+
+
+def test_samples_taken_off_the_tick_render_as_well_as_on_it() -> None:
+    """The whole renderer on the flat corridor (20 s, the default rider) with its readings
+    taken off the tick as above: told their times, it renders within a little of the
+    on-the-tick run; claimed at the tick, the same readings render several times worse
+    (the check can fail)."""
+    scenario = load_scenario("flat_corridor")
+
+    def run(link: object) -> float:
+        res = simulate(SimParams(), scenario, load_rider(scenario.default_rider), 20.0, link=link)  # type: ignore[arg-type]
+        return res.fidelity.rms_speed_error_pct
+
+    clean = run(None)
+    told = run(lambda plant: _SampledLate(plant, honest=True))
+    blind = run(lambda plant: _SampledLate(plant, honest=False))
+    assert told < 2.0 * clean + 0.1
+    assert blind > 3.0 * told
