@@ -314,11 +314,8 @@ def _zero_for_good(rows: Sequence[tuple[int, tuple[float, ...]]], start: int) ->
 
 # ------------------------------------------------------------------------------ session
 class SetupError(EngineError):
-    """The session failed before the fault was injected (retried: a stall on a shared
-    machine can trip the 20 ms link timeout during the 4 s calibration)."""
-
-
-SETUP_ATTEMPTS = 2
+    """The session failed before the fault was injected (retried, see :data:`ATTEMPTS`:
+    a stall of a shared machine can spoil the 4 s calibration sweep)."""
 
 
 @dataclass
@@ -728,30 +725,48 @@ def run_process_kill(s: Session) -> FaultRow:
     return row
 
 
+ATTEMPTS = 3
+"""A fault is run up to this many times, each in a fresh session, while its set-up fails
+or its row is inconclusive (a stall of the shared machine in its window): only then is it
+not judged. Every attempt is in the row's notes; an attempt that misbehaved with no stall
+ends the runs at once and the row fails."""
+
+
+def _inconclusive(row: FaultRow) -> bool:
+    return bool(row.notes) and row.notes[0].startswith("inconclusive")
+
+
 def run_fault(name: str, seed: int = 0) -> FaultRow:
-    """One fault in a fresh session; never raises for a fault that misbehaves (row not ok)."""
+    """One fault in a fresh session, retried while it cannot be judged (:data:`ATTEMPTS`);
+    never raises for a fault that misbehaves (row not ok). A row that stays unjudged is
+    not ok, and says why, first in its notes (``set-up failed`` or ``inconclusive``)."""
     if name not in FAULTS:
         raise ValueError(f"unknown fault {name!r}; known: {', '.join(FAULTS)}")
     t0 = time.monotonic()
-    setup_errors: list[str] = []
-    for attempt in range(SETUP_ATTEMPTS):
+    spoilt: list[str] = []
+    spontaneous: set[str] = set()  # codes a set-up's control window stopped with by itself
+    row = FaultRow(name)
+    for attempt in range(ATTEMPTS):
         try:
             row = _run_once(name, seed + attempt)
-            break
         except SetupError as exc:
-            setup_errors.append(str(exc))
+            spoilt.append(f"set-up: {exc}")
+            spontaneous.update(c for c in FAULT_CODES if f"(fault {c})" in str(exc))
+            row = FaultRow(name, notes=[f"set-up failed {len(spoilt)}×: {exc}"])
+            continue
         except EngineError as exc:
             row = FaultRow(name, notes=[f"session failed: {exc}"])
             break
-    else:
-        row = FaultRow(name, notes=[f"set-up failed {SETUP_ATTEMPTS}×: {setup_errors[-1]}"])
-    if setup_errors:
-        row.notes.append(f"set-up retried {len(setup_errors)}× ({'; '.join(setup_errors)})")
-        spontaneous = any(f"(fault {row.code})" in e for e in setup_errors)
-        if not row.ok and row.code not in ("", "-") and spontaneous:
-            # The control window of a set-up already saw the session stop with this very
-            # code, no fault injected: here it cannot be told from the fault's effect.
+        if not row.ok and row.code in spontaneous and not _inconclusive(row):
+            # A set-up's control window already saw the session stop with this very code,
+            # no fault injected: here it cannot be told from the fault's effect.
             row.notes.insert(0, f"inconclusive: the session stopped with {row.code} by itself")
+        if not _inconclusive(row):
+            break
+        spoilt.append(row.notes[0])
+    if spoilt:
+        row.notes.append(f"{len(spoilt)} attempt(s) not judged: {'; '.join(spoilt)}")
+    row.counts["attempts"] = min(len(spoilt) + 1, ATTEMPTS)
     row.counts["session_s"] = round(time.monotonic() - t0)
     return row
 

@@ -120,6 +120,9 @@ class SafetyMonitor:
         self._stale_drive_s = lim.encoder_stale_drive_s
         self._stale_torque = lim.encoder_stale_drive_torque_nm
         self._hb_ticks = lim.heartbeat_ticks
+        # Counts unchanged this long at speed are a stuck encoder, not a stale link: more
+        # stale ticks in a row than this already trip driver_heartbeat_lost.
+        self._frozen_at_speed_s = lim.heartbeat_ticks * dt_s
         self._app_timeout = lim.app_heartbeat_timeout_s
         self._overrun_ticks = lim.overrun_ticks
         band_t, band_v = lim.instability_torque_band_nm, lim.instability_speed_band_mps
@@ -284,13 +287,8 @@ class SafetyMonitor:
                 f"proposed {pl:.3f}/{pr:.3f} N·m, measured {tl:.3f}/{tr:.3f} N·m "
                 f"beyond ±{hard:g} N·m"
             )
-        vmax = self._speed
-        vl = speed_left_mps
-        vr = speed_right_mps
-        if vl > vmax or vl < -vmax or vr > vmax or vr < -vmax:
-            return FaultCode.SPEED_LIMIT, (
-                f"roller speeds {vl:.3f}/{vr:.3f} m/s beyond ±{vmax:g} m/s"
-            )
+        # Before the speed limit: a count glitch makes the speed derived from it absurd too
+        # (20 000 counts in a tick read as 170 m/s); the glitch is the cause to report.
         if primed:
             jump = self._jump_counts_per_s * (sample_dt if sample_dt > dt else dt)
             if dcl > jump or dcl < -jump or dcr > jump or dcr < -jump:
@@ -298,6 +296,13 @@ class SafetyMonitor:
                     f"encoder steps {dcl}/{dcr} counts in {dt * 1e3:.3f} ms "
                     f"(limit {jump:.0f} counts)"
                 )
+        vmax = self._speed
+        vl = speed_left_mps
+        vr = speed_right_mps
+        if vl > vmax or vl < -vmax or vr > vmax or vr < -vmax:
+            return FaultCode.SPEED_LIMIT, (
+                f"roller speeds {vl:.3f}/{vr:.3f} m/s beyond ±{vmax:g} m/s"
+            )
         if motion_active:
             return self._check_motion(t_s, vl, vr, tl, tr, pl, pr)
         return None
@@ -323,6 +328,23 @@ class SafetyMonitor:
             dvl = vl - vl_ref
             dvr = vr - vr_ref
             if dvl > limit or dvl < -limit or dvr > limit or dvr < -limit:
+                # Counts frozen while the rim was moving: no rim stops that fast, a stuck
+                # encoder's speed estimate does (seen: 1 m/s to 0 in 10 ms). Name the cause.
+                moving = self._stale_speed
+                for side, dv, v0, changed_t, tq in (
+                    ("left", dvl, vl_ref, self._change_l_t, tl),
+                    ("right", dvr, vr_ref, self._change_r_t, tr),
+                ):
+                    frozen = t_s - changed_t
+                    if (
+                        (dv > limit or dv < -limit)
+                        and (v0 > moving or v0 < -moving)
+                        and frozen >= self._frozen_at_speed_s
+                    ):
+                        return FaultCode.ENCODER_STALE, (
+                            _stale_detail(side, frozen, vl if side == "left" else vr, tq)
+                            + f", its speed estimate fell {-dv:.3f} m/s in {span * 1e3:.1f} ms"
+                        )
                 return FaultCode.ACCEL_LIMIT, (
                     f"roller accelerations {dvl / span:.1f}/{dvr / span:.1f} m/s² over "
                     f"{span * 1e3:.1f} ms beyond ±{self._accel:g} m/s²"

@@ -153,10 +153,14 @@ class EngineService:
         if handle is None or not handle.alive:
             return {"alive": False, "state": "offline", "error": self.last_error}
         st = handle.status()
+        fault = fault_name(st.fault)
         return {
             "alive": True,
             "state": state_name(st.state),
-            "fault": fault_name(st.fault),
+            "fault": fault,
+            # What the supervisor saw, in words ("calibration_failed: …"), while one is
+            # latched: the status block carries the code only.
+            "fault_detail": self.fault_detail() if fault else "",
             "tick": st.tick,
             "t_s": st.t_s,
             "rate_hz": self.cfg.rate_hz,
@@ -174,6 +178,11 @@ class EngineService:
                 handle.channel.recent_telemetry(RECENT_TICKS), self.cfg.rate_hz
             ),
         }
+
+    def fault_detail(self) -> str:
+        """The latched fault's detail from the engine (empty when none is known)."""
+        channel = self.channel
+        return "" if channel is None else channel.fault_text()[1]
 
     def latest(self) -> dict[str, float] | None:
         """The newest telemetry sample by field name (None before the first tick)."""

@@ -193,7 +193,9 @@ class SessionController:
             if row is None or row.state not in ACTIVE:
                 return
             if state != "ready":
-                self._event(db, row, "fault", f"the rig did not become ready: engine {state}")
+                detail = engine.fault_detail() if state == "fault" else ""
+                why = f" ({detail})" if detail else ""
+                self._event(db, row, "fault", f"the rig did not become ready: engine {state}{why}")
                 db.commit()
                 return
             outcome = await engine.command("start")

@@ -1,6 +1,6 @@
 """Byte stuffing and integrity of one frame: COBS with a 0x00 delimiter, and CRC-16.
 
-A frame on the wire is ``COBS(body + CRC16 little-endian) 0x00``. COBS leaves no 0x00
+A frame on the wire is ``0x00 COBS(body + CRC16 little-endian) 0x00``. COBS leaves no 0x00
 inside a frame, so a receiver resynchronises at the next delimiter after any loss; the CRC
 is CRC-16/CCITT-FALSE (poly 0x1021, init 0xFFFF, ``binascii.crc_hqx``), which detects every
 1-, 2- and 3-bit error and every burst up to 16 bits in frames this short. Pure code.
@@ -85,8 +85,13 @@ def cobs_decode(data: bytes) -> bytes:
 
 
 def seal(body: bytes) -> bytes:
-    """Append the CRC, stuff, delimit: the bytes to write."""
-    return cobs_encode(body + _CRC.pack(crc16(body))) + b"\x00"
+    """Append the CRC, stuff, delimit on both sides: the bytes to write.
+
+    The leading 0x00 ends whatever came before: a frame cut short loses its own
+    delimiter, and without this one the next, intact frame was read as its tail and
+    lost with it (at 5 % of STATEs cut, runs of five stale ticks came every few seconds
+    and rightly stopped the session). An empty frame between two is ignored."""
+    return b"\x00" + cobs_encode(body + _CRC.pack(crc16(body))) + b"\x00"
 
 
 def unseal(encoded: bytes, min_body: int) -> bytes:

@@ -5,6 +5,7 @@ One ``multiprocessing.shared_memory`` block holds, at fixed offsets:
 - a header (magic, layout version, sizes), so a reader refuses a mismatched layout;
 - the engine's status (tick, state, fault, real-time flags, loop figures, heartbeat);
 - the app's heartbeat (a counter and its monotonic time, written by the app);
+- the latched fault's detail in words (written by the engine when a fault latches);
 - a command ring (app → engine) and a reply ring (engine → app);
 - a telemetry ring holding every tick with its sequence number.
 
@@ -31,7 +32,7 @@ import numpy.typing as npt
 
 BLOCK_PREFIX = "wheelsim_"
 MAGIC = 0x57534D31  # "WSM1"
-LAYOUT_VERSION = 2
+LAYOUT_VERSION = 3
 
 TELEMETRY_FIELDS: tuple[str, ...] = (
     "t_s",
@@ -82,12 +83,15 @@ _APP_HB = struct.Struct("<qq")  # counter, monotonic ns
 _CMD = struct.Struct("<qiiffff96s")  # seq, code, authorised, 4 args, text
 _REPLY = struct.Struct("<qiiq96s")  # seq answered, accepted, state, telemetry seq, reason
 _HEAD = struct.Struct("<q")
+FAULT_TEXT_BYTES = 240
+_FAULT_TEXT = struct.Struct(f"<q{FAULT_TEXT_BYTES}s")  # fault number (−1 while written), UTF-8
 
 OFF_HEADER = 0
 OFF_STATUS = 64
 OFF_APP_HB = 192
-OFF_CMD_HEAD = 256
-OFF_CMD = 320
+OFF_FAULT_TEXT = 256
+OFF_CMD_HEAD = 512
+OFF_CMD = 576
 CMD_SLOTS = 64
 OFF_REPLY_HEAD = OFF_CMD + CMD_SLOTS * _CMD.size
 OFF_REPLY = OFF_REPLY_HEAD + 64
@@ -224,6 +228,32 @@ class Channel:
             status.jitter_max_us,
             status.heartbeat_ns,
         )
+
+    def write_fault_text(self, number: int, text: str) -> None:
+        """The latched fault's detail (``code: what was seen``), for the app to show.
+
+        Written only when a fault latches (not per tick): the number goes to −1, then the
+        text, then the number (``number`` counts the session's faults), so a reader never
+        takes a half-written text for a whole one. Cut to :data:`FAULT_TEXT_BYTES` of UTF-8
+        at a character boundary."""
+        raw = text.encode("utf-8")[:FAULT_TEXT_BYTES].decode("utf-8", "ignore").encode()
+        buf = self.buf
+        _HEAD.pack_into(buf, OFF_FAULT_TEXT, -1)
+        buf[OFF_FAULT_TEXT + 8 : OFF_FAULT_TEXT + 8 + FAULT_TEXT_BYTES] = raw.ljust(
+            FAULT_TEXT_BYTES, b"\0"
+        )
+        _HEAD.pack_into(buf, OFF_FAULT_TEXT, number)
+
+    def fault_text(self) -> tuple[int, str]:
+        """(number, text) of the latest latched fault; (0, "") before any. Retries while
+        the engine is writing it."""
+        for _ in range(100):
+            before, raw = _FAULT_TEXT.unpack_from(self.buf, OFF_FAULT_TEXT)
+            (after,) = _HEAD.unpack_from(self.buf, OFF_FAULT_TEXT)
+            if before >= 0 and before == after:
+                return int(before), raw.rstrip(b"\0").decode("utf-8", "replace")
+            time.sleep(0.0001)
+        return -1, ""
 
     def poll_command(self) -> tuple[int, str, bool, tuple[float, ...], str] | None:
         """The next command from the app, or None (one 8-byte read when there is none)."""

@@ -157,6 +157,8 @@ class LiveLoop:
         rather than living on as an orphan that holds the rig and real-time priority."""
         self._orphan_t_s: float | None = None
         self._status_tick = 0
+        self._fault_shown: object = None  # the FaultRecord whose detail the channel holds
+        self._faults_shown = 0
         self.exit_reason = ""
 
     def request_stop(self, reason: str) -> None:
@@ -538,6 +540,11 @@ class LiveLoop:
 
     def _publish_status(self, tick: int, t_s: float) -> None:
         s = self.stats
+        fault = self.supervisor.fault
+        if fault is not None and fault is not self._fault_shown:  # a newly latched one
+            self._fault_shown = fault
+            self._faults_shown += 1
+            self.channel.write_fault_text(self._faults_shown, f"{fault.code}: {fault.detail}")
         self.channel.write_status(
             EngineStatus(
                 tick=tick,

@@ -23,6 +23,8 @@ export const FAULTS = {
   instability: ["The rollers started to oscillate", LEVEL],
   limit_switch: ["A limit switch was hit", HOLD],
   link_lost: ["The link to the rig was lost", HOLD],
+  calibration_failed: ["The rollers' calibration failed", "The rollers have no torque and the platform has not moved. Clear, then arm again to repeat the calibration."],
+  homing_failed: ["The platform did not find its zero position", HOLD],
 };
 
 /** [title, what the rig does] for a fault code (or the engine state when no code). */

@@ -56,8 +56,8 @@ def test_hand_checked_anchors() -> None:
     assert crc16(b"123456789") == 0x29B1
     assert cobs_encode(b"\x11\x22\x00\x33") == b"\x03\x11\x22\x02\x33"
     assert cobs_decode(b"\x03\x11\x22\x02\x33") == b"\x11\x22\x00\x33"
-    assert len(encode_state(STATE)) == 50
-    assert len(encode_command(1, 0.0, 0.0, (0.0, 0.0))) == 19 + 8 + 2 + 2
+    assert len(encode_state(STATE)) == 51  # 0x00, 49 stuffed bytes, 0x00
+    assert len(encode_command(1, 0.0, 0.0, (0.0, 0.0))) == 19 + 8 + 2 + 3
 
 
 def test_round_trip_of_every_frame_type() -> None:
@@ -82,7 +82,8 @@ def test_command_round_trip(
     seq: int, torques: tuple[float, float], setpoints: list[float], enable: int, beat: int
 ) -> None:
     raw = encode_command(seq, *torques, tuple(setpoints), enable, beat)
-    assert decode_frame(raw[:-1]) == Command(seq, beat, enable, *torques, tuple(setpoints))
+    want = Command(seq, beat, enable, *torques, tuple(setpoints))
+    assert decode_frame(raw.strip(b"\x00")) == want
 
 
 @given(
@@ -121,19 +122,19 @@ def test_many_frames_in_one_buffer() -> None:
     assert dec.frames_ok == 200
 
 
-def test_truncated_frame_then_a_good_one_resyncs() -> None:
+def test_a_cut_frame_costs_only_itself() -> None:
+    """Every frame starts with a delimiter too: a frame cut short (its tail and closing
+    0x00 lost) is ended by the next frame's leading 0x00, so that next frame is decoded.
+    With one delimiter per frame the next frame was read as the cut one's tail and lost
+    with it (the emulator's truncate then cost two STATEs, and runs of five stopped a
+    session)."""
     good = encode_state(STATE)
-    for cut in range(1, len(good) - 1):
+    for cut in range(2, len(good) - 1):  # at least one byte of its own, its 0x00 lost
         dec = FrameDecoder()
-        # The cut frame's tail (and delimiter) are lost; it merges with the next frame's
-        # bytes up to that frame's delimiter, and the frame after that is decoded.
-        frames = dec.feed(good[:cut] + good + good)
-        assert frames[-1] == STATE
-        assert dec.rejected >= 1
-        # With its delimiter kept, only the cut frame is lost.
-        dec = FrameDecoder()
-        assert dec.feed(good[:cut] + b"\x00" + good) == [STATE]
+        assert dec.feed(good[:cut] + good + good) == [STATE, STATE]
         assert dec.rejected == 1
+    # A sender of the older form (no leading 0x00) is still understood.
+    assert FrameDecoder().feed(good[1:] + good[1:]) == [STATE, STATE]
 
 
 def test_every_single_bit_flip_is_rejected_and_the_next_frame_decodes() -> None:
@@ -168,7 +169,7 @@ def test_non_finite_floats_are_rejected_on_encode_and_decode() -> None:
     # Forge a STATE with a NaN torque and a valid CRC: the decoder still refuses it.
     from drivers.serial.framing import seal
 
-    body = bytearray(cobs_decode(encode_state(STATE)[:-1])[:-2])
+    body = bytearray(cobs_decode(encode_state(STATE).strip(b"\x00"))[:-2])
     struct.pack_into("<f", body, 25, math.nan)
     dec = FrameDecoder()
     assert dec.feed(seal(bytes(body))) == []
@@ -178,7 +179,7 @@ def test_non_finite_floats_are_rejected_on_encode_and_decode() -> None:
 def test_bad_lengths_types_and_flags_are_rejected_with_a_reason() -> None:
     from drivers.serial.framing import seal
 
-    body = cobs_decode(encode_state(STATE)[:-1])[:-2]
+    body = cobs_decode(encode_state(STATE).strip(b"\x00"))[:-2]
     cases = {
         body[:-1]: "malformed",  # one byte short
         body + b"\x00": "malformed",  # one byte long
@@ -187,11 +188,11 @@ def test_bad_lengths_types_and_flags_are_rejected_with_a_reason() -> None:
     }
     for raw, kind in cases.items():
         with pytest.raises(FrameError) as err:
-            decode_frame(seal(raw)[:-1])
+            decode_frame(seal(raw).strip(b"\x00"))
         assert err.value.kind == kind, raw
     wrong_flags = STATE._replace(zero_flags=0b100)  # actuator 2 of 2
     with pytest.raises(FrameError, match="flag"):
-        decode_frame(encode_state(wrong_flags)[:-1])
+        decode_frame(encode_state(wrong_flags).strip(b"\x00"))
 
 
 def test_buffer_stays_bounded_on_a_stream_without_delimiters() -> None:

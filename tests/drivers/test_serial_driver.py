@@ -137,7 +137,7 @@ def test_safe_stop_still_sends_motors_off_after_a_read_error(emu: BoardEmulator)
         assert written == [], "ordinary commands stop after a port error"
         d.safe_stop()
         assert len(written) == 1, "the motors-off frame must still be tried"
-        off = decode_frame(written[0].rstrip(b"\x00"))
+        off = decode_frame(written[0].strip(b"\x00"))
         assert isinstance(off, Command)
         assert (off.enable, off.torque_left_nm, off.torque_right_nm) == (0, 0.0, 0.0)
         d._port = real

@@ -204,6 +204,32 @@ def test_encoder_jump() -> None:
     assert ticks_to_fault(h, 1) == 1 and code(h) is FaultCode.ENCODER_JUMP
 
 
+def test_an_encoder_jump_is_named_before_the_absurd_speed_it_implies() -> None:
+    """20 000 counts in one tick (the emulator's encoder_jump) also read as ~170 m/s from
+    the loop's speed estimate: the same tick latches encoder_jump, the cause, not the
+    speed limit it implies (seen in the fault bench before the checks were reordered)."""
+    h = running()
+    h.rig.count_offset += 20_000
+    h.rig.speed_mps = [20_000 * STEP_M / DT_S, 1.0]
+    assert ticks_to_fault(h, 1) == 1 and code(h) is FaultCode.ENCODER_JUMP
+
+
+def test_frozen_counts_with_a_collapsing_speed_estimate_are_a_stale_encoder() -> None:
+    """Counts frozen at 1 m/s while the loop's speed estimate decays to 0 over 10 ms
+    (100 m/s², what a stuck encoder's estimate does): the acceleration window trips first,
+    within two 20 ms windows, and names the encoder (encoder_stale), not the chair."""
+    h = running()
+    h.rig.freeze_counts = True
+    for k in range(1, 41):
+        h.rig.speed_mps = [max(0.0, 1.0 - 100.0 * k * DT_S), 1.0]
+        h.step()
+        if h.sup.state is not SessionState.RUNNING:
+            break
+    assert code(h) is FaultCode.ENCODER_STALE and k <= 40
+    assert h.sup.fault is not None and "speed estimate fell" in h.sup.fault.detail
+    assert h.last[:2] == (0.0, 0.0)
+
+
 @pytest.mark.parametrize(
     "where", ["speed", "pitch", "proposed", "measured", "actuator", "app_age", "setpoint"]
 )

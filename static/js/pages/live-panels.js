@@ -16,11 +16,13 @@ import { drawMarker, drawScenario } from "../scenario-map.js";
 export function faultPanel(onCleared) {
   const title = h("h2", { id: "fault-title", "data-testid": "fault-title" }, "Rig: no fault");
   const what = h("p", { id: "fault-what", "data-testid": "fault-what" });
+  // The engine's own words for what it saw (the telemetry carries the code only).
+  const seen = h("p", { id: "fault-seen", "data-testid": "fault-seen", class: "muted", hidden: true });
   const confirm = h("input", { type: "checkbox", id: "fault-confirm", "data-testid": "fault-confirm" });
   const clearBtn = h("button", { type: "button", class: "primary", id: "fault-clear", "data-testid": "fault-clear", disabled: true }, "Clear fault");
   const result = h("p", { id: "fault-clear-result", "data-testid": "fault-clear-result", role: "alert", hidden: true });
   const detail = h("div", { class: "fault-detail", hidden: true },
-    h("div", {}, what, h("ol", { class: "steps" }, CLEAR_STEPS.map((s) => h("li", {}, s)))),
+    h("div", {}, what, seen, h("ol", { class: "steps" }, CLEAR_STEPS.map((s) => h("li", {}, s)))),
     h("div", { class: "stack-tight" },
       auth.canWrite
         ? [h("label", { for: "fault-confirm", class: "checkbox" }, confirm, " I have checked the patient and the rig, and the cause is gone."),
@@ -63,6 +65,14 @@ export function faultPanel(onCleared) {
         const [name, does] = describeFault(fault, state);
         title.textContent = `${state === "estop" ? "E-STOP" : "Fault"}: ${name}${fault ? ` (${fault})` : ""}`;
         what.textContent = does;
+        seen.hidden = true;
+        api("GET", "/api/health").then((health) => {
+          const said = health && health.engine ? health.engine.fault_detail : "";
+          if (said && last === key) {
+            seen.textContent = `What the rig saw: ${said}`;
+            seen.hidden = false;
+          }
+        }).catch(() => {});
       } else {
         title.textContent = "Rig: no fault";
         // Keep "Cleared" in view until the rig runs again; an old refusal goes at once.

@@ -92,6 +92,11 @@ def test_a_dead_zero_sensor_latches_homing_failed(monkeypatch: pytest.MonkeyPatc
         assert h.sup.fault is not None and h.sup.fault.code == "homing_failed"
         assert "before every zero sensor was found" in h.sup.fault.detail
         assert h.loop.platform is not None and h.loop.platform.offsets_m == (0.0, 0.0)
+        # The app sees the fault's detail in words, not only its code, once published.
+        assert h.channel.fault_text() == (0, "")
+        h.loop._publish_status(h.ticks, h.loop._phys_t_s)
+        number, text = h.channel.fault_text()
+        assert number == 1 and text == f"homing_failed: {h.sup.fault.detail}"
         held = list(h.driver.actuators.true_m)
         h.tick(2000)  # held, never levelled (the encoders were not re-zeroed); a drive
         # told to hold where it reads settles short by its droop (≤ 0.2 mm)
