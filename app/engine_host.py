@@ -50,15 +50,32 @@ class EngineConfig:
     """Let the loop accept fault-injection commands (``test_stall``); benches and tests only."""
 
 
-def build_session(spec: SessionSpec, rate_hz: float) -> Any:
-    """Load scenario, rider and parameters; raises ValueError subclasses on bad input."""
+RIG_DEFAULTS: dict[str, dict[str, str]] = {
+    # A serial board adds about a tick of delay (a COMMAND acts from its arrival, the
+    # STATE that shows it comes with the next one) plus the sample's age, ~0.8 ms. On the
+    # sim rig with that much extra delay (2 ticks + 0.9 ms) the 40 Hz observer's loop
+    # diverged and 1 tick + 0.9 ms rang; at 25 Hz it stays calm to 3 ticks + 0.9 ms.
+    # Against the emulator at 40 Hz, about 1 serial session in 6–10 latched `instability`
+    # within 0.15 s of its start. On the sim rig 25 Hz would cost fidelity (ramp_1in12
+    # 0.61 % against 0.41 %): there it stays at 40 Hz. A session's own override wins.
+    "serial": {"control.observer_bandwidth_hz": "25"},
+}
+"""Parameter defaults per rig, under the session's own overrides."""
+
+
+def build_session(spec: SessionSpec, rate_hz: float, rig: str = "sim") -> Any:
+    """Load scenario, rider and parameters; raises ValueError subclasses on bad input.
+    ``rig``'s :data:`RIG_DEFAULTS` apply under the session's own overrides."""
     from engine.live.loop import LoopSession
     from engine.params import SimParams, with_overrides
     from engine.rider import VirtualRider
     from engine.rider_profile import load_rider
     from engine.scenario import load_scenario
 
-    params = with_overrides(SimParams(), {**spec.overrides, "control.rate_hz": repr(rate_hz)})
+    params = with_overrides(
+        SimParams(),
+        {**RIG_DEFAULTS.get(rig, {}), **spec.overrides, "control.rate_hz": repr(rate_hz)},
+    )
     scenario = load_scenario(spec.scenario)
     rider = None
     if spec.rider:
@@ -106,13 +123,13 @@ def engine_main(cfg: EngineConfig, shm_name: str, conn: Connection, parent_pid: 
     channel = Channel.attach(shm_name)
     driver = None
     try:
-        session = build_session(cfg.session, cfg.rate_hz)
+        session = build_session(cfg.session, cfg.rate_hz, cfg.rig)
         driver = _open_rig(cfg, session)
         actuators = len(driver.read(0.0).actuator_positions_m)
         supervisor = make_supervisor(session.params, 1.0 / cfg.rate_hz, actuators)
 
         def on_load(text: str) -> Any:
-            return build_session(load_session_file(text), cfg.rate_hz)
+            return build_session(load_session_file(text), cfg.rate_hz, cfg.rig)
 
         loop = LiveLoop(
             driver,

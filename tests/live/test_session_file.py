@@ -36,3 +36,17 @@ def test_bad_session_files_are_refused_with_a_reason(
 ) -> None:
     with pytest.raises(ValueError, match=needle):
         load_session_file(write(tmp_path, doc))
+
+
+def test_the_serial_rig_defaults_to_a_slower_observer_under_the_sessions_overrides() -> None:
+    """RIG_DEFAULTS: 25 Hz on the serial rig (its extra delay), 40 Hz on the sim rig, and a
+    session's own override wins over either."""
+    from app.engine_host import build_session
+
+    def bandwidth(rig: str, overrides: dict[str, str]) -> float:
+        spec = SessionSpec(scenario="flat_corridor", rider=None, overrides=overrides)
+        return float(build_session(spec, 1000.0, rig).params.control.observer_bandwidth_hz)
+
+    assert bandwidth("sim", {}) == 40.0
+    assert bandwidth("serial", {}) == 25.0
+    assert bandwidth("serial", {"control.observer_bandwidth_hz": "32"}) == 32.0
