@@ -530,8 +530,8 @@ def _stalls_in(s: Session, rows: list[tuple[int, Any]], stalls_before: int) -> s
 
 CONTROL_S = 5.0
 """Before a wire or board fault, the serial session must run this long cleanly with the
-push on (about four times the fault's window; on this VM it often does not): a session
-that stops without any fault cannot show what the fault does (set-up, retried; xfail)."""
+push on (about four times the fault's window): a session that stops without any fault
+cannot show what the fault does (a spoilt set-up, retried up to :data:`ATTEMPTS` times)."""
 
 
 def run_wire_fault(s: Session, fault: str) -> FaultRow:

@@ -35,10 +35,10 @@ from engine.params import SimParams
 from engine.speed_control import LqrSpeedController, PidSpeedController, SpeedController
 
 MAX_SAMPLE_AGE_S = 0.01
-"""A fresh rig sample older than this at its tick (a board that stalled, then sent) is not
-compared with the estimate but bridged by the model like a stale one: the shift p̂ − v̂·age
-leaves out ½·a·age², 25 µm at 0.5 m/s² and 10 ms (ten periods; half the serial link
-timeout), and grows with the square of the age."""
+"""A fresh rig sample more than this off the tick (either way; a board that stalled, then
+sent) is not compared with the estimate but bridged by the model like a stale one: the
+shift p̂ − v̂·age leaves out ½·a·age², 25 µm at 0.5 m/s² and 10 ms (ten periods; half the
+serial link timeout), and grows with the square of the age."""
 
 _new_command = tuple.__new__  # skips the NamedTuple's Python-level __new__ in the loop
 # Defaults of any RigCommand fields after the two motor torques (e.g. platform set-points).
