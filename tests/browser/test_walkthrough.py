@@ -84,6 +84,10 @@ def expect_estop_shown(page: Page, how: str) -> None:
     panel = page.get_by_test_id("fault-panel")
     expect(panel).to_have_attribute("data-state", "fault", timeout=FAULT_TIMEOUT_MS)
     expect(page.get_by_test_id("fault-title")).to_contain_text("E-STOP")
+    # The engine's own words, from /api/health's fault_detail.
+    expect(page.get_by_test_id("fault-seen")).to_have_text(
+        "What the rig saw: estop_command: e-stop command"
+    )
     expect(page.get_by_test_id("engine-state")).to_have_text("estop")
     expect(page.get_by_test_id("rig-status")).to_contain_text("estop")
 

@@ -66,13 +66,19 @@ export function faultPanel(onCleared) {
         title.textContent = `${state === "estop" ? "E-STOP" : "Fault"}: ${name}${fault ? ` (${fault})` : ""}`;
         what.textContent = does;
         seen.hidden = true;
-        api("GET", "/api/health").then((health) => {
+        // The engine publishes the detail with its status, up to 10 ticks after the
+        // telemetry showed the fault: ask again a few times while it is still empty.
+        const ask = (triesLeft) => api("GET", "/api/health").then((health) => {
           const said = health && health.engine ? health.engine.fault_detail : "";
-          if (said && last === key) {
+          if (last !== key) return;
+          if (said) {
             seen.textContent = `What the rig saw: ${said}`;
             seen.hidden = false;
+          } else if (triesLeft > 0) {
+            setTimeout(() => ask(triesLeft - 1), 300);
           }
         }).catch(() => {});
+        ask(3);
       } else {
         title.textContent = "Rig: no fault";
         // Keep "Cleared" in view until the rig runs again; an old refusal goes at once.
