@@ -152,9 +152,13 @@ def engine_main(cfg: EngineConfig, shm_name: str, conn: Connection, parent_pid: 
         report = loop.run(cfg.max_seconds)
         leave_realtime()
         link = dict(getattr(driver, "stats", {}))  # the serial link's counters, if any
-        events = [list(e) for e in supervisor.events]  # transitions, faults with their detail
-        done = {"done": True, "report": asdict(report), "rt": rt.to_dict(), "driver": link}
-        done["events"] = events
+        done = {
+            "done": True,
+            "report": asdict(report),
+            "rt": rt.to_dict(),
+            "driver": link,
+            "events": [list(e) for e in supervisor.events],  # transitions, faults' detail
+        }
         conn.send(done | {"exit_reason": loop.exit_reason})
     except Exception as exc:  # reported to the parent, which shows it as one line
         # Bad input (an unknown scenario, a missing port) reads as its own message; anything

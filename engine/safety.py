@@ -330,21 +330,11 @@ class SafetyMonitor:
             if dvl > limit or dvl < -limit or dvr > limit or dvr < -limit:
                 # Counts frozen while the rim was moving: no rim stops that fast, a stuck
                 # encoder's speed estimate does (seen: 1 m/s to 0 in 10 ms). Name the cause.
-                moving = self._stale_speed
-                for side, dv, v0, changed_t, tq in (
-                    ("left", dvl, vl_ref, self._change_l_t, tl),
-                    ("right", dvr, vr_ref, self._change_r_t, tr),
-                ):
-                    frozen = t_s - changed_t
-                    if (
-                        (dv > limit or dv < -limit)
-                        and (v0 > moving or v0 < -moving)
-                        and frozen >= self._frozen_at_speed_s
-                    ):
-                        return FaultCode.ENCODER_STALE, (
-                            _stale_detail(side, frozen, vl if side == "left" else vr, tq)
-                            + f", its speed estimate fell {-dv:.3f} m/s in {span * 1e3:.1f} ms"
-                        )
+                stuck = self._stuck_at_speed("left", t_s, span, dvl, vl_ref, vl, tl)
+                if stuck is None:
+                    stuck = self._stuck_at_speed("right", t_s, span, dvr, vr_ref, vr, tr)
+                if stuck is not None:
+                    return stuck
                 return FaultCode.ACCEL_LIMIT, (
                     f"roller accelerations {dvl / span:.1f}/{dvr / span:.1f} m/s² over "
                     f"{span * 1e3:.1f} ms beyond ±{self._accel:g} m/s²"
@@ -360,6 +350,26 @@ class SafetyMonitor:
             return FaultCode.INSTABILITY, _osc_detail("torque", self.limits)
         if osc[2].update(vl, t_s) or osc[3].update(vr, t_s):
             return FaultCode.INSTABILITY, _osc_detail("speed", self.limits)
+        return None
+
+    def _stuck_at_speed(
+        self, side: str, t_s: float, span_s: float, dv: float, v0: float, v: float, tq: float
+    ) -> Violation | None:
+        """An acceleration breach on ``side`` that its frozen counts explain: the rim was
+        moving at the window's start (``v0``) and its counts have not changed for
+        ``heartbeat_ticks`` ticks (cold path: only once the acceleration limit trips)."""
+        limit = self._accel * span_s
+        moving = self._stale_speed
+        frozen = t_s - (self._change_l_t if side == "left" else self._change_r_t)
+        if (
+            (dv > limit or dv < -limit)
+            and (v0 > moving or v0 < -moving)
+            and frozen >= self._frozen_at_speed_s
+        ):
+            return FaultCode.ENCODER_STALE, (
+                _stale_detail(side, frozen, v, tq)
+                + f", its speed estimate fell {-dv:.3f} m/s in {span_s * 1e3:.1f} ms"
+            )
         return None
 
     def _is_stale(self, frozen_s: float, speed_mps: float, torque_nm: float) -> bool:
