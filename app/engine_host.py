@@ -20,9 +20,11 @@ import signal
 import time
 from dataclasses import asdict, dataclass, field
 from multiprocessing.connection import Connection
+from multiprocessing.process import BaseProcess
 from pathlib import Path
 from typing import Any
 
+from app.heartbeat_agent import HUNG_TIMEOUT_S, start_agent
 from engine.live.channel import Channel, EngineStatus, Reply
 
 
@@ -48,6 +50,9 @@ class EngineConfig:
     max_seconds: float | None = None
     test_hooks: bool = False
     """Let the loop accept fault-injection commands (``test_stall``); benches and tests only."""
+    hung_timeout_s: float = HUNG_TIMEOUT_S
+    """The web side counts as hung, and its session is stopped, once its progress beat
+    (:meth:`EngineHandle.beat`) is this old (:mod:`app.heartbeat_agent`)."""
 
 
 RIG_DEFAULTS: dict[str, dict[str, str]] = {
@@ -192,6 +197,9 @@ class EngineHandle:
         )
         self.rt: dict[str, Any] = {}
         self.final: dict[str, Any] = {}
+        self.agent: BaseProcess | None = None
+        """The heartbeat agent (:mod:`app.heartbeat_agent`): it, not this process, beats
+        the heartbeat the engine checks, while our progress beats are fresh."""
 
     def start(self, timeout_s: float = 30.0) -> EngineHandle:
         self.process.start()
@@ -208,7 +216,18 @@ class EngineHandle:
             self.kill()  # a child that reported an error but did not exit: ended here
             raise EngineError(msg["error"])
         self.rt = msg["rt"]
-        self.channel.beat()
+        self.channel.beat_progress()
+        pid = self.process.pid
+        assert pid is not None
+        self.agent = start_agent(self.channel.name, pid, self.cfg.hung_timeout_s)
+        # Return once the agent beats: a session armed before then would see no heartbeat.
+        deadline = time.monotonic() + timeout_s
+        while self.channel.app_heartbeat()[0] == 0:
+            self.channel.beat_progress()
+            if time.monotonic() > deadline or not self.agent.is_alive():
+                self.kill()
+                raise EngineError("the heartbeat agent did not start in time")
+            time.sleep(0.01)
         return self
 
     @property
@@ -216,7 +235,9 @@ class EngineHandle:
         return self.process.is_alive()
 
     def beat(self) -> None:
-        self.channel.beat()
+        """This side's progress beat: call it from the loop that serves the clinic (at
+        least once every :attr:`EngineConfig.hung_timeout_s`); the agent does the rest."""
+        self.channel.beat_progress()
 
     def command(
         self,
@@ -273,6 +294,10 @@ class EngineHandle:
         return self.final
 
     def kill(self) -> None:
+        agent = self.agent
+        if agent is not None and agent.is_alive():
+            agent.terminate()
+            agent.join(2.0)
         if self.process.is_alive():
             self.process.terminate()
             self.process.join(5.0)

@@ -637,7 +637,12 @@ def run_overrun_storm(s: Session) -> FaultRow:
 def run_app_heartbeat_lost(s: Session) -> FaultRow:
     _settled(s)
     s.watch.run_until(lambda: (s.watch.latest() or (0.0,) * 24)[_SPEED_L] > 0.2, 5.0)
-    s.watch.beating = False
+    # The heartbeat agent stands still (SIGSTOP): what the engine sees when the web side is
+    # gone (the agent then stops beating by itself; tests/live/test_heartbeat_agent.py
+    # kills and stops a real web side). Our progress beats go on, as a live app's would.
+    agent = s.handle.agent
+    assert agent is not None and agent.pid is not None
+    os.kill(agent.pid, signal.SIGSTOP)
     s.watch.poll()
     inj = time.monotonic_ns()
     s.watch.run_until(lambda: _first_fault(s.watch.after(inj)) is not None, 2.0)
@@ -646,11 +651,12 @@ def run_app_heartbeat_lost(s: Session) -> FaultRow:
     row = FaultRow("app_heartbeat_lost")
     if i is None:
         row.notes.append("no fault after the heartbeat stopped")
+        os.kill(agent.pid, signal.SIGCONT)
         return row
     v0 = max(abs(rows[i][1][_SPEED_L]), abs(rows[i][1][_SPEED_R]))
     ramp_ms = 1e3 * (v0 / BRAKE_DECEL_MPS2 + BRAKE_SETTLE_S)
     bound = APP_HEARTBEAT_TIMEOUT_MS + TICK_MS + ramp_ms
-    # Wait out the ramp (still not beating: the clinic is gone), then beat again.
+    # Wait out the ramp (still no beat: the clinic is gone), then beat again.
     s.watch.run_until(
         lambda: (
             _zero_for_good(s.watch.after(inj), i) is not None
@@ -678,7 +684,7 @@ def run_app_heartbeat_lost(s: Session) -> FaultRow:
         row.ok = False
         row.notes.append("no braking ramp: the torque went straight to zero")
     # Never auto-resume: the clinic comes back, the session stays stopped.
-    s.watch.beating = True
+    os.kill(agent.pid, signal.SIGCONT)
     back = time.monotonic_ns()
     s.watch.wait(0.6)
     resumed = [r for _, r in s.watch.after(back) if r[_STATE] not in _SAFE_STATES]

@@ -3,9 +3,12 @@
 The engine runs in its own process (:mod:`app.engine_host`); this class wraps one
 :class:`~app.engine_host.EngineHandle` for the async app. The command ring has a single
 producer, so every command goes through one lock, in a worker thread (a command waits up to
-a second for its reply and must not hold up the event loop). The heartbeat comes from a
-dedicated thread every 20 ms: if this process dies or hangs, the beats stop and the engine
-brakes to a controlled stop after its app-heartbeat timeout, never resuming on its own.
+a second for its reply and must not hold up the event loop). The heartbeat the engine
+checks comes from the heartbeat agent, a process of its own (:mod:`app.heartbeat_agent`);
+this side writes only a progress beat, from its event loop every 0.1 s. If this process
+dies, is stopped, or its event loop makes no progress for the hung timeout, the agent stops
+beating and the engine brakes to a controlled stop, never resuming on its own; a process
+that is merely busy keeps its session. A watcher thread replaces a dead engine process.
 """
 
 from __future__ import annotations
@@ -20,6 +23,7 @@ from dataclasses import dataclass
 from typing import Any
 
 from app.engine_host import EngineConfig, EngineError, EngineHandle, SessionSpec
+from app.heartbeat_agent import describe
 from app.services.loop_figures import jitter_figures
 from engine.live.channel import TELEMETRY_FIELDS, Channel, Reply
 from engine.live.loop import FAULT_CODES, STATE_CODES
@@ -28,7 +32,10 @@ log = logging.getLogger(__name__)
 
 STATE_NAMES = {code: name for name, code in STATE_CODES.items()}
 FAULT_NAMES = {code: name for name, code in FAULT_CODES.items()} | {0: ""}
-HEARTBEAT_PERIOD_S = 0.02
+WATCH_PERIOD_S = 0.02
+"""How often the watcher thread looks for a dead engine process."""
+PROGRESS_PERIOD_S = 0.1
+"""The event loop's progress beat (the agent's hung timeout is 5 s: 50 beats)."""
 RECENT_TICKS = 10_000
 """Health's loop figures cover the last 10 000 ticks (10 s at 1 kHz)."""
 
@@ -56,30 +63,37 @@ class EngineService:
         self.handle: EngineHandle | None = None
         self._lock = threading.Lock()
         self._stop = threading.Event()
-        self._beater: threading.Thread | None = None
+        self._watcher: threading.Thread | None = None
+        self._progress: asyncio.Task[None] | None = None
+        self._progress_from_thread = True
         self.on_death = on_death
         self.started_at = 0.0
         self.restarts = 0
         self.last_error = ""
-        self.heartbeat_realtime = False
-        """Whether the heartbeat thread got SCHED_FIFO (see :func:`_raise_thread_priority`)."""
 
     # -- life cycle ------------------------------------------------------------------------
     def start_blocking(self) -> None:
+        """Start the engine; without an event loop (:meth:`start`) the watcher thread also
+        writes the progress beat."""
         self.handle = EngineHandle(self.cfg).start()
         self.started_at = time.monotonic()
         self._stop.clear()
-        self._beater = threading.Thread(target=self._beat_loop, name="engine-heartbeat")
-        self._beater.daemon = True
-        self._beater.start()
+        self._watcher = threading.Thread(target=self._watch_loop, name="engine-watch")
+        self._watcher.daemon = True
+        self._watcher.start()
 
     async def start(self) -> None:
+        """Start the engine; the progress beat comes from this event loop from now on, so
+        the session stops if the loop that serves the clinic (and its E-STOP) freezes for
+        longer than the hung timeout, but never because a thread was merely busy."""
+        self._progress_from_thread = False
         await asyncio.to_thread(self.start_blocking)
+        self._progress = asyncio.get_running_loop().create_task(self._progress_loop())
 
     def stop_blocking(self) -> dict[str, Any]:
         self._stop.set()
-        if self._beater is not None:
-            self._beater.join(2.0)
+        if self._watcher is not None:
+            self._watcher.join(2.0)
         handle, self.handle = self.handle, None
         if handle is None:
             return {}
@@ -87,11 +101,20 @@ class EngineService:
             return handle.stop()
 
     async def stop(self) -> dict[str, Any]:
+        if self._progress is not None:
+            self._progress.cancel()
+            self._progress = None
         return await asyncio.to_thread(self.stop_blocking)
 
-    def _beat_loop(self) -> None:
-        self.heartbeat_realtime = _raise_thread_priority()
-        while not self._stop.wait(HEARTBEAT_PERIOD_S):
+    async def _progress_loop(self) -> None:
+        while True:
+            handle = self.handle
+            if handle is not None:
+                handle.beat()
+            await asyncio.sleep(PROGRESS_PERIOD_S)
+
+    def _watch_loop(self) -> None:
+        while not self._stop.wait(WATCH_PERIOD_S):
             handle = self.handle
             if handle is None:
                 return
@@ -103,7 +126,8 @@ class EngineService:
                     self.on_death(self.last_error)
                 self._restart()
                 return
-            handle.beat()
+            if self._progress_from_thread:
+                handle.beat()
 
     def _restart(self) -> None:
         """A dead engine is replaced (motors were left unpowered by the board's watchdog)."""
@@ -170,7 +194,7 @@ class EngineService:
             "sched_fifo": st.sched_fifo,
             "memory_locked": st.memory_locked,
             "restarts": self.restarts,
-            "heartbeat_realtime": self.heartbeat_realtime,
+            "heartbeat": self.heartbeat_status(),
             "error": self.last_error,
             # Percentiles over the last 10 s, from the ticks' own lateness in the ring
             # (the engine does not compute them: a histogram scan is too slow for a tick).
@@ -179,10 +203,36 @@ class EngineService:
             ),
         }
 
+    def heartbeat_status(self) -> dict[str, Any]:
+        """The heartbeat agent's health: alive, its reason for not beating, beat ages."""
+        handle = self.handle
+        if handle is None:
+            return {}
+        now = time.monotonic_ns()
+        beat_n, beat_ns = handle.channel.app_heartbeat()
+        prog_n, prog_ns = handle.channel.progress()
+        code, seconds = handle.channel.agent_reason()
+        agent = handle.agent
+        return {
+            "agent_alive": agent is not None and agent.is_alive(),
+            "beat_age_s": round((now - beat_ns) * 1e-9, 3) if beat_n else None,
+            "progress_age_s": round((now - prog_ns) * 1e-9, 3) if prog_n else None,
+            "hung_timeout_s": self.cfg.hung_timeout_s,
+            "not_beating_because": describe(code, seconds),
+        }
+
     def fault_detail(self) -> str:
-        """The latched fault's detail from the engine (empty when none is known)."""
+        """The latched fault's detail from the engine (empty when none is known); for a
+        lost heartbeat also why the heartbeat agent stopped beating."""
         channel = self.channel
-        return "" if channel is None else channel.fault_text()[1]
+        if channel is None:
+            return ""
+        text = channel.fault_text()[1]
+        if text.startswith("app_heartbeat_lost"):
+            why = describe(*channel.agent_reason())
+            if why:
+                text = f"{text}: {why}"
+        return text
 
     def latest(self) -> dict[str, float] | None:
         """The newest telemetry sample by field name (None before the first tick)."""
@@ -205,22 +255,6 @@ class EngineService:
             if time.monotonic() > deadline:
                 return state
             await asyncio.sleep(0.02)
-
-
-def _raise_thread_priority() -> bool:
-    """Give the calling (heartbeat) thread SCHED_FIFO priority 10, below the engine's 80.
-
-    Under API load the web process has dozens of busy threads; an ordinary heartbeat
-    thread then waited > 0.5 s for the CPU and the GIL, and the engine, hearing no beat,
-    stopped the patient's session (bench api found it). Woken first, the thread takes the
-    GIL at the next switch interval (set to 1 ms by the app). Falls back silently where
-    real-time scheduling is not permitted.
-    """
-    try:
-        os.sched_setscheduler(threading.get_native_id(), os.SCHED_FIFO, os.sched_param(10))
-    except (OSError, AttributeError):
-        return False
-    return True
 
 
 def engine_config(rig: str, port: str | None, rate_hz: float) -> EngineConfig:

@@ -4,7 +4,9 @@ One ``multiprocessing.shared_memory`` block holds, at fixed offsets:
 
 - a header (magic, layout version, sizes), so a reader refuses a mismatched layout;
 - the engine's status (tick, state, fault, real-time flags, loop figures, heartbeat);
-- the app's heartbeat (a counter and its monotonic time, written by the app);
+- the app's heartbeat (a counter and its monotonic time, written by the app's heartbeat
+  agent, :mod:`app.heartbeat_agent`), the web side's progress beat the agent watches, and
+  the agent's reason when it stops beating;
 - the latched fault's detail in words (written by the engine when a fault latches);
 - a command ring (app → engine) and a reply ring (engine → app);
 - a telemetry ring holding every tick with its sequence number.
@@ -32,7 +34,7 @@ import numpy.typing as npt
 
 BLOCK_PREFIX = "wheelsim_"
 MAGIC = 0x57534D31  # "WSM1"
-LAYOUT_VERSION = 3
+LAYOUT_VERSION = 4
 
 TELEMETRY_FIELDS: tuple[str, ...] = (
     "t_s",
@@ -80,6 +82,7 @@ _HEADER = struct.Struct("<IIIIII")  # magic, version, telemetry slots, fields, c
 _STATUS = struct.Struct("<qqdiiiiqdddq")
 # seq, tick, t_s, state, fault, sched_fifo, mem_locked, missed, p99_us, p999_us, max_us, hb_ns
 _APP_HB = struct.Struct("<qq")  # counter, monotonic ns
+_AGENT_WHY = struct.Struct("<qd")  # AgentReason code, seconds (how stale the progress was)
 _CMD = struct.Struct("<qiiffff96s")  # seq, code, authorised, 4 args, text
 _REPLY = struct.Struct("<qiiq96s")  # seq answered, accepted, state, telemetry seq, reason
 _HEAD = struct.Struct("<q")
@@ -89,6 +92,8 @@ _FAULT_TEXT = struct.Struct(f"<q{FAULT_TEXT_BYTES}s")  # fault number (−1 whil
 OFF_HEADER = 0
 OFF_STATUS = 64
 OFF_APP_HB = 192
+OFF_PROGRESS = OFF_APP_HB + 16  # same layout as the heartbeat, written by the web side
+OFF_AGENT_WHY = OFF_APP_HB + 32
 OFF_FAULT_TEXT = 256
 OFF_CMD_HEAD = 512
 OFF_CMD = 576
@@ -331,12 +336,33 @@ class Channel:
         return out
 
     def beat(self) -> None:
-        """The app's heartbeat: call at least every 100 ms while the app is alive."""
-        counter, _ = _APP_HB.unpack_from(self.buf, OFF_APP_HB)  # only we write it
+        """The app's heartbeat, the one the engine checks: call at least every 100 ms while
+        the app is alive (in the app, the heartbeat agent process does)."""
+        self._beat_at(OFF_APP_HB)
+
+    def beat_progress(self) -> None:
+        """The web side's progress beat (its event loop turned): the heartbeat agent goes
+        on beating only while this is fresher than its hung timeout."""
+        self._beat_at(OFF_PROGRESS)
+
+    def progress(self) -> tuple[int, int]:
+        """(counter, monotonic ns) of the last progress beat; (0, 0) before the first."""
+        counter, ns = _APP_HB.unpack(self.buf[OFF_PROGRESS : OFF_PROGRESS + _APP_HB.size])
+        return int(counter), int(ns)
+
+    def write_agent_reason(self, code: int, seconds: float) -> None:
+        """Why the heartbeat agent is not beating (0: it is), for the fault's detail."""
+        self.buf[OFF_AGENT_WHY : OFF_AGENT_WHY + _AGENT_WHY.size] = _AGENT_WHY.pack(code, seconds)
+
+    def agent_reason(self) -> tuple[int, float]:
+        code, seconds = _AGENT_WHY.unpack(self.buf[OFF_AGENT_WHY : OFF_AGENT_WHY + _AGENT_WHY.size])
+        return int(code), float(seconds)
+
+    def _beat_at(self, offset: int) -> None:
+        counter, _ = _APP_HB.unpack_from(self.buf, offset)  # only one process writes it
         # One 16-byte copy, not pack_into (which zero-fills first: the engine once read a
         # beat at time 0, an age of the whole uptime, and stopped a healthy session).
-        beat = _APP_HB.pack(counter + 1, time.monotonic_ns())
-        self.buf[OFF_APP_HB : OFF_APP_HB + _APP_HB.size] = beat
+        self.buf[offset : offset + _APP_HB.size] = _APP_HB.pack(counter + 1, time.monotonic_ns())
 
     def status(self) -> EngineStatus:
         (_, tick, t_s, state, fault, fifo, locked, missed, p99, p999, mx, hb) = _STATUS.unpack(

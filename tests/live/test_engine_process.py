@@ -17,6 +17,7 @@ from app.fault_bench import (
     fault_name,
     wait_state,
 )
+from app.heartbeat_agent import AgentReason
 from engine.live.loop import STATE_CODES
 
 X = 2  # telemetry row index of x_m
@@ -24,7 +25,7 @@ X = 2  # telemetry row index of x_m
 
 def test_session_estop_heartbeat_and_shutdown() -> None:
     handle = EngineHandle(
-        EngineConfig(rig="sim", cpu=1, session=SessionSpec(rider="steady"))
+        EngineConfig(rig="sim", cpu=1, session=SessionSpec(rider="steady"), hung_timeout_s=1.0)
     ).start()
     shm_path = f"/dev/shm/{handle.channel.name.lstrip('/')}"
     try:
@@ -58,7 +59,8 @@ def test_session_estop_heartbeat_and_shutdown() -> None:
         clear = handle.command("clear_fault", authorised=False)
         assert not clear.accepted and "not authorised" in clear.reason
 
-        # A fresh session, then the app stops beating: controlled stop, no auto-resume.
+        # A fresh session, then the app stops beating its progress (hung, 1 s here): the
+        # heartbeat agent stops beating, a controlled stop, no auto-resume.
         watch.wait(0.5)  # the quiet a clear needs, beating
         early = handle.command("clear_fault", authorised=True)
         # Refused only while a breach is fresh (an overrun on a busy machine renews it).
@@ -71,10 +73,11 @@ def test_session_estop_heartbeat_and_shutdown() -> None:
         watch = Watch(handle)
         watch.wait(0.5)
         watch.beating = False
-        ok = watch.run_until(lambda: handle.status().state == STATE_CODES["fault"], timeout_s=3.0)
+        ok = watch.run_until(lambda: handle.status().state == STATE_CODES["fault"], timeout_s=4.0)
         assert ok, "no fault after the heartbeat stopped"
         watch.wait(0.1)
         assert fault_name(watch.rows[-1][1]) == "app_heartbeat_lost"
+        assert handle.channel.agent_reason()[0] == AgentReason.WEB_HUNG
         watch.beating = True
         watch.wait(1.0)
         assert handle.status().state == STATE_CODES["fault"], "resumed by itself"
