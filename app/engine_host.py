@@ -17,6 +17,7 @@ import json
 import multiprocessing as mp
 import os
 import signal
+import threading
 import time
 from dataclasses import asdict, dataclass, field
 from multiprocessing.connection import Connection
@@ -144,6 +145,7 @@ def engine_main(cfg: EngineConfig, shm_name: str, conn: Connection, parent_pid: 
             cfg.rate_hz,
             on_load=on_load,
             test_hooks=cfg.test_hooks,
+            loop_cpu=cfg.cpu,
         )
         loop.parent_pid = parent_pid
         # SIGTERM (EngineHandle.kill, systemd) ends the loop at the next tick through the
@@ -197,6 +199,9 @@ class EngineHandle:
         )
         self.rt: dict[str, Any] = {}
         self.final: dict[str, Any] = {}
+        self._send_lock = threading.Lock()
+        self._reply_lock = threading.Lock()
+        self._replies: dict[int, Reply] = {}
         self.agent: BaseProcess | None = None
         """The heartbeat agent (:mod:`app.heartbeat_agent`): it, not this process, beats
         the heartbeat the engine checks, while our progress beats are fresh."""
@@ -247,13 +252,20 @@ class EngineHandle:
         authorised: bool = False,
         timeout_s: float = 1.0,
     ) -> Reply:
-        """Send a command and wait for the engine's answer (it answers within a tick)."""
-        seq = self.channel.send_command(name, args, text, authorised)
+        """Send a command and wait for the engine's answer (within a tick; a ``load``
+        once its session is built). Thread-safe: an E-STOP never waits behind a load."""
+        with self._send_lock:  # the command ring has one producer
+            seq = self.channel.send_command(name, args, text, authorised)
         deadline = time.monotonic() + timeout_s
         while time.monotonic() < deadline:
-            for reply in self.channel.replies():
-                if reply.seq == seq:
-                    return reply
+            with self._reply_lock:  # replies are read once, then handed to their waiter
+                for reply in self.channel.replies():
+                    self._replies[reply.seq] = reply
+                mine = self._replies.pop(seq, None)
+                if len(self._replies) > 256:  # answers nobody waited for (timed out)
+                    self._replies.clear()
+            if mine is not None:
+                return mine
             if not self.alive:
                 raise EngineError(f"the engine process is not running: {self.exit_reason()}")
             time.sleep(0.0005)

@@ -32,6 +32,7 @@ import math
 import multiprocessing as mp
 import os
 import signal
+import sys
 import time
 from collections.abc import Callable, Sequence
 from dataclasses import asdict, dataclass, field
@@ -348,9 +349,13 @@ def wait_state(handle: EngineHandle, state: str, timeout_s: float) -> None:
             raise EngineError(f"the engine died: {handle.exit_reason()}")
         time.sleep(0.01)
     st = handle.status()
+    time.sleep(0.05)  # the fault's detail is published a few ticks after its code
+    _, detail = handle.channel.fault_text()
     raise EngineError(
         f"the engine did not reach {state} within {timeout_s:g} s "
-        f"(state {STATE_NAMES.get(st.state, '?')}, fault {FAULT_NAMES.get(st.fault, '-')})"
+        f"(state {STATE_NAMES.get(st.state, '?')}, fault "
+        + (detail if detail and st.fault else FAULT_NAMES.get(st.fault, "-"))
+        + ")"
     )
 
 
@@ -393,8 +398,23 @@ def arm_until_ready(handle: EngineHandle, attempts: int = 3) -> int:
         except EngineError as exc:
             if not any(why in str(exc) for why in HOST_STALL_FAULTS) or attempt == attempts:
                 raise
+            print(f"arm_until_ready: attempt {attempt} failed: {exc}", file=sys.stderr)
             clear_fault_when_quiet(handle)
     return attempts
+
+
+def bench_config(
+    board: BoardProcess | None, seed: int = 0, test_hooks: bool = False
+) -> EngineConfig:
+    """The engine for a bench: the serial rig on ``board`` (no virtual rider: the bench
+    pushes through the board), else the sim rig with the steady virtual rider."""
+    return EngineConfig(
+        rig="serial" if board is not None else "sim",
+        port=board.path if board is not None else None,
+        cpu=1,
+        test_hooks=test_hooks,
+        session=SessionSpec(rider=None if board is not None else "steady", seed=seed),
+    )
 
 
 @contextlib.contextmanager
@@ -406,15 +426,7 @@ def live_session(
     board = BoardProcess(seed=seed, rt_priority=board_rt).start() if rig == "serial" else None
     handle: EngineHandle | None = None
     try:
-        handle = EngineHandle(
-            EngineConfig(
-                rig=rig,
-                port=board.path if board is not None else None,
-                cpu=1,
-                test_hooks=True,
-                session=SessionSpec(rider=None if board is not None else "steady", seed=seed),
-            )
-        ).start()
+        handle = EngineHandle(bench_config(board, seed, test_hooks=True)).start()
         try:
             arm_until_ready(handle)
             reply = handle.command("start")

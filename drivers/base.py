@@ -67,7 +67,13 @@ ZERO_COMMAND = RigCommand(0.0, 0.0, ())
 
 @runtime_checkable
 class RigDriver(Protocol):
-    """What every rig backend (``sim``, ``serial`` …) provides."""
+    """What every rig backend (``sim``, ``serial`` …) provides.
+
+    A backend may set ``simulated_time = True`` (the sim rig): its plant advances only by
+    the times ``read`` is given, so a loop may run it on a clock of ticks run. Any other
+    rig runs on its own clock (a board's rollers keep turning while the host stalls): the
+    loop's tick time must then be real time, skipped slots included.
+    """
 
     name: str
 

@@ -42,14 +42,13 @@ from __future__ import annotations
 import math
 import time
 from collections.abc import Callable
-from contextlib import AbstractContextManager, nullcontext
 from dataclasses import asdict, dataclass
 from typing import Any
 
 import numpy as np
 import numpy.typing as npt
 
-from drivers.base import RigCommand, RigDriver
+from drivers.base import RigCommand, RigDriver, RigSensors
 from engine.observer import RimModel
 from engine.params import RigParams
 
@@ -157,6 +156,145 @@ class _SidePhases:
         return (_SPINUP_LOW_N, _SPINUP_HIGH_N, 0.0, _REVERSE_N, 0.0, _BRAKE_N, 0.0)[phase]
 
 
+@dataclass(frozen=True)
+class SweepData:
+    """What a sweep recorded, per new sample: times [s], rim positions [m] (left, right),
+    commanded rim forces [N] (left, right) and the rim forces the drives reported [N]."""
+
+    t_s: FloatArray
+    pos_left_m: FloatArray
+    pos_right_m: FloatArray
+    force_left_n: FloatArray
+    force_right_n: FloatArray
+    reported_left_n: FloatArray
+    reported_right_n: FloatArray
+
+
+class CalibrationSweep:
+    """The sweep as a lifecycle phase: one :meth:`step` per tick of whichever loop owns
+    time (the live loop under its supervisor, or :func:`run_calibration` headless).
+
+    ``step`` is cheap (a few list appends) and real-time safe; it raises
+    :class:`CalibrationError` for a wheel that overspeeds or a phase that times out. It
+    does not check e-stops, faults or heartbeats: the live loop's supervisor does, every
+    tick of the sweep as of every other phase. The fit (:func:`fit_sweep`) is the slow
+    part and runs off the real-time thread.
+    """
+
+    def __init__(self, rig: RigParams, rate_hz: float) -> None:
+        if not (math.isfinite(rate_hz) and rate_hz > 0.0):
+            raise ValueError(f"rate_hz must be positive, got {rate_hz!r}")
+        self._step_m = rig.encoder_step_m
+        self._torque_per_n = 1.0 / rig.rim_force_per_motor_torque_per_m
+        self._force_per_torque = rig.rim_force_per_motor_torque_per_m
+        self.max_ticks = int(7 * _PHASE_TIMEOUT_S * rate_hz) + 1
+        self._sides = (_SidePhases("left"), _SidePhases("right"))
+        self._times: list[float] = []
+        self._pos: tuple[list[float], list[float]] = ([], [])
+        self._forces: tuple[list[float], list[float]] = ([], [])
+        self._reported: tuple[list[float], list[float]] = ([], [])
+        self._t0: float | None = None
+        self._last_seq = -1
+        self.ticks = 0
+        self.done = False
+        self.speed_mps = (0.0, 0.0)
+        """Each rim's speed over the last 10 new samples, at their own times [m/s]: the
+        speed the supervisor checks during the sweep (a per-tick count difference swings
+        with every repeated serial reading)."""
+
+    def step(self, t_s: float, sensors: RigSensors) -> RigCommand:
+        """The command for this tick, given its reading (zero torque once done)."""
+        if self.done:
+            return _ZERO
+        if self._t0 is None:
+            self._t0 = t_s
+        t0 = self._t0
+        self.ticks += 1
+        if self.ticks > self.max_ticks:
+            raise CalibrationError("calibration did not finish in its time budget")
+        elapsed_s = t_s - t0
+        times = self._times
+        # The sample's own time (a serial board's reading can be a tick or two old). Over a
+        # serial link a tick can read the same STATE as the tick before (the next one has
+        # not arrived yet): only a new sample enters the fit and the speed estimate; a
+        # repeated one would be a tick with no motion and ~0 s long.
+        sample_s = sensors.t_s - t0
+        if not math.isfinite(sample_s):
+            sample_s = elapsed_s
+        fresh = not times or (sensors.seq != self._last_seq and sample_s > times[-1])
+        if fresh:
+            self._last_seq = sensors.seq
+            times.append(sample_s)
+            self._reported[0].append(sensors.motor_left_torque_nm * self._force_per_torque)
+            self._reported[1].append(sensors.motor_right_torque_nm * self._force_per_torque)
+        n = len(times)
+        counts = (sensors.encoder_left_counts, sensors.encoder_right_counts)
+        cmd = [0.0, 0.0]
+        speeds = [0.0, 0.0]
+        for i, phases in enumerate(self._sides):
+            pos = self._pos[i]
+            if fresh:
+                pos.append(counts[i] * self._step_m)
+            j = max(0, n - 1 - _SPEED_BASE_TICKS)
+            span = times[-1] - times[j]
+            v = (pos[-1] - pos[j]) / span if span > 0.0 else 0.0
+            speeds[i] = v
+            if abs(v) > _OVERSPEED_MPS:
+                raise CalibrationError(f"{phases.side} wheel overspeed ({v:.2f} m/s)")
+            force = phases.force_n(elapsed_s, v)
+            if fresh:  # the command that starts with this sample (see _applied_force)
+                self._forces[i].append(force)
+            cmd[i] = force * self._torque_per_n
+        self.speed_mps = (speeds[0], speeds[1])
+        if self._sides[0].done and self._sides[1].done:
+            self.done = True
+            return _ZERO
+        return RigCommand(cmd[0], cmd[1])
+
+    @property
+    def speed_ready(self) -> bool:
+        """True once :attr:`speed_mps` spans its full base of new samples. Before that it
+        is 0 or a one-sample difference: a loop that arms on rollers still coasting from an
+        e-stop must check the first ticks with its own warm estimate (seen: 0 → 0.9 m/s in
+        the first 20 ms read as a 44 m/s² acceleration)."""
+        return len(self._times) > _SPEED_BASE_TICKS
+
+    def data(self) -> SweepData:
+        """The recorded sweep (call once :attr:`done`)."""
+        arrays = (
+            self._times,
+            *self._pos,
+            *self._forces,
+            *self._reported,
+        )
+        return SweepData(*(np.asarray(a, dtype=np.float64) for a in arrays))
+
+
+_ZERO = RigCommand(0.0, 0.0)
+
+
+def fit_sweep(data: SweepData, rig: RigParams) -> CalibrationResult:
+    """Identify both sides from a finished sweep (slow: configure time, off the tick)."""
+    t = data.t_s
+    lag_s, limit_n = rig.motor_lag_s, rig.rim_force_limit_n
+    try:
+        left = _identify(
+            "left",
+            t,
+            data.pos_left_m,
+            _applied_force(t, data.force_left_n, data.reported_left_n, lag_s, limit_n),
+        )
+        right = _identify(
+            "right",
+            t,
+            data.pos_right_m,
+            _applied_force(t, data.force_right_n, data.reported_right_n, lag_s, limit_n),
+        )
+    except np.linalg.LinAlgError as exc:
+        raise CalibrationError(f"the sweep's data could not be fitted ({exc})") from None
+    return CalibrationResult(left, right, float(t[-1] - t[0]))
+
+
 def run_calibration(
     driver: RigDriver,
     rig: RigParams,
@@ -164,105 +302,42 @@ def run_calibration(
     rate_hz: float = 1000.0,
     clock: Callable[[], float] | None = None,
     abort: Callable[[], str] | None = None,
-    hold: Callable[[], AbstractContextManager[object]] | None = None,
 ) -> CalibrationResult:
     """Run the sweep on ``driver`` and identify both sides; the motors end at zero torque.
 
-    With ``clock`` None the sweep runs headless in simulated time (t = k/rate); otherwise it
-    is paced by ``clock`` [s]. Each tick calls ``driver.read(t)`` then ``driver.write(cmd)``,
-    as the control loop does. ``wheel_radius_m`` is checked only: the rim-equivalent model
-    needs no wheel geometry (it is identified, not computed). ``abort`` is polled every
-    tick (the live loop passes its e-stop/stop check); a non-empty reason stops the sweep
-    with the motors at zero and raises :class:`CalibrationError`. ``hold``, if given, is
-    entered after the sweep's motors-off and around the fit (the live loop keeps a serial
-    board's watchdog fed with it: :func:`engine.live.link_hold.link_held`).
+    The headless (and stand-alone) form of the phase the live loop steps itself. With
+    ``clock`` None the sweep runs in simulated time (t = k/rate); otherwise it is paced by
+    ``clock`` [s]. Each tick calls ``driver.read(t)`` then ``driver.write(cmd)``, as the
+    control loop does. ``wheel_radius_m`` is checked only: the rim-equivalent model needs
+    no wheel geometry (it is identified, not computed). With no supervisor here, an e-stop
+    or a driver fault in a reading ends the sweep, and so does a non-empty reason from
+    ``abort`` (polled every tick); each raises :class:`CalibrationError`.
     """
-    if not (math.isfinite(rate_hz) and rate_hz > 0.0):
-        raise ValueError(f"rate_hz must be positive, got {rate_hz!r}")
     if not (math.isfinite(wheel_radius_m) and wheel_radius_m > 0.0):
         raise ValueError(f"wheel_radius_m must be positive, got {wheel_radius_m!r}")
+    sweep = CalibrationSweep(rig, rate_hz)
+    period_s = 1.0 / rate_hz
     try:
-        t, p_l, p_r, f_l, f_r, r_l, r_r = _sweep(driver, rig, rate_hz, clock, abort)
+        t0 = clock() if clock is not None else 0.0
+        k = 0
+        while not sweep.done:
+            t_s = k * period_s if clock is None else _wait_until(clock, t0 + k * period_s)
+            k += 1
+            sensors = driver.read(t_s)
+            if sensors.estop_pressed:
+                raise CalibrationError("e-stop pressed during calibration")
+            if sensors.fault:
+                raise CalibrationError(f"rig fault during calibration: {sensors.fault}")
+            if abort is not None:
+                reason = abort()
+                if reason:
+                    raise CalibrationError(f"calibration aborted: {reason}")
+            command = sweep.step(t_s, sensors)
+            if not sweep.done:
+                driver.write(command)
     finally:
         driver.safe_stop()
-    lag_s, limit_n = rig.motor_lag_s, rig.rim_force_limit_n
-    with hold() if hold is not None else nullcontext():
-        try:
-            left = _identify("left", t, p_l, _applied_force(t, f_l, r_l, lag_s, limit_n))
-            right = _identify("right", t, p_r, _applied_force(t, f_r, r_r, lag_s, limit_n))
-        except np.linalg.LinAlgError as exc:
-            raise CalibrationError(f"the sweep's data could not be fitted ({exc})") from None
-    return CalibrationResult(left, right, float(t[-1] - t[0]))
-
-
-def _sweep(
-    driver: RigDriver,
-    rig: RigParams,
-    rate_hz: float,
-    clock: Callable[[], float] | None,
-    abort: Callable[[], str] | None = None,
-) -> tuple[FloatArray, ...]:
-    """Drive the sweep; per tick: times, rim positions (left, right), commanded rim forces
-    (left, right) and the rim forces the drives report (left, right)."""
-    step_m = rig.encoder_step_m
-    torque_per_n = 1.0 / rig.rim_force_per_motor_torque_per_m
-    period_s = 1.0 / rate_hz
-    max_ticks = int(7 * _PHASE_TIMEOUT_S * rate_hz) + 1
-    sides = (_SidePhases("left"), _SidePhases("right"))
-    times: list[float] = []
-    pos: tuple[list[float], list[float]] = ([], [])
-    forces: tuple[list[float], list[float]] = ([], [])
-    reported: tuple[list[float], list[float]] = ([], [])
-    force_per_torque = rig.rim_force_per_motor_torque_per_m
-    t0 = clock() if clock is not None else 0.0
-    base = _SPEED_BASE_TICKS
-    last_seq = -1
-    for k in range(max_ticks):
-        t_s = k * period_s if clock is None else _wait_until(clock, t0 + k * period_s) - t0
-        sensors = driver.read(t_s if clock is None else t0 + t_s)
-        if sensors.estop_pressed:
-            raise CalibrationError("e-stop pressed during calibration")
-        if sensors.fault:
-            raise CalibrationError(f"rig fault during calibration: {sensors.fault}")
-        if abort is not None:
-            reason = abort()
-            if reason:
-                raise CalibrationError(f"calibration aborted: {reason}")
-        # The sample's own time (a serial board's reading can be a tick or two old). Over a
-        # serial link a tick can read the same STATE as the tick before (the next one has
-        # not arrived yet): only a new sample enters the fit and the speed estimate; a
-        # repeated one would be a tick with no motion and ~0 s long.
-        sample_s = sensors.t_s - t0
-        if not math.isfinite(sample_s):
-            sample_s = t_s
-        fresh = not times or (sensors.seq != last_seq and sample_s > times[-1])
-        if fresh:
-            last_seq = sensors.seq
-            times.append(sample_s)
-            reported[0].append(sensors.motor_left_torque_nm * force_per_torque)
-            reported[1].append(sensors.motor_right_torque_nm * force_per_torque)
-        n = len(times)
-        cmd = [0.0, 0.0]
-        counts = (sensors.encoder_left_counts, sensors.encoder_right_counts)
-        for i, phases in enumerate(sides):
-            if fresh:
-                pos[i].append(counts[i] * step_m)
-            j = max(0, n - 1 - base)
-            span = times[-1] - times[j]
-            v = (pos[i][-1] - pos[i][j]) / span if span > 0.0 else 0.0
-            if abs(v) > _OVERSPEED_MPS:
-                raise CalibrationError(f"{phases.side} wheel overspeed ({v:.2f} m/s)")
-            force = phases.force_n(t_s, v)
-            if fresh:  # the command that starts with this sample (see _applied_force)
-                forces[i].append(force)
-            cmd[i] = force * torque_per_n
-        if sides[0].done and sides[1].done:
-            break
-        driver.write(RigCommand(cmd[0], cmd[1]))
-    else:
-        raise CalibrationError("calibration did not finish in its time budget")
-    arrays = (times, pos[0], pos[1], forces[0], forces[1], reported[0], reported[1])
-    return tuple(np.asarray(a, dtype=np.float64) for a in arrays)
+    return fit_sweep(sweep.data(), rig)
 
 
 _SPIN_S = 0.00015

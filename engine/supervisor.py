@@ -145,6 +145,9 @@ class Supervisor:
         self._state = S.IDLE
         self._fault: FaultRecord | None = None
         self._needs_resync = True
+        self.sweeping = False
+        """The loop is stepping the calibration sweep (homing): the rollers are driven, so
+        the proposed torque passes (clamped) and every motion check runs as in running."""
         self._soft = limits.torque_soft_limit_nm
         self._stroke = stroke
         # Last tick's inputs that a transition starts from.
@@ -194,6 +197,14 @@ class Supervisor:
         """The platform's encoders were re-zeroed (homing): the next attitude is a new
         tilt-rate reference, not a jump of the deck."""
         self.monitor.rebase_tilt()
+
+    def begin_sweep(self) -> None:
+        """The calibration sweep starts driving the rollers (homing only)."""
+        self.sweeping = True
+        self.monitor.reset_motion()
+
+    def end_sweep(self) -> None:
+        self.sweeping = False
 
     def acknowledge_resync(self) -> None:
         if self._needs_resync:
@@ -328,9 +339,10 @@ class Supervisor:
         """
         state = self._state
         running = state is S.RUNNING
+        sweeping = self.sweeping and state is S.HOMING
         breach = self.monitor.check(
             t_s, sensors, proposed, speed_left_mps, speed_right_mps, pitch_rad, roll_rad,
-            overrun, app_heartbeat_age_s, running and not self._needs_resync,
+            overrun, app_heartbeat_age_s, (running and not self._needs_resync) or sweeping,
             state in _WATCH_APP,
         )  # fmt: skip
         self._last_t = t_s
@@ -359,6 +371,11 @@ class Supervisor:
             self.unsynced_ticks += 1
             return _new_command(RigCommand, (0.0, 0.0, sensors.actuator_positions_m))
         if state is S.HOMING:
+            if sweeping:  # the calibration sweep drives the rollers, within the soft limit
+                soft = self._soft
+                left = min(soft, max(-soft, proposed[0]))
+                right = min(soft, max(-soft, proposed[1]))
+                return _new_command(RigCommand, (left, right, ()))
             return _new_command(RigCommand, (0.0, 0.0, self._clamp_setpoints(proposed[2])))
         left = right = 0.0
         if self._brake.active:

@@ -62,10 +62,11 @@ def add_parser(sub: Any) -> None:
     a.add_argument("--seconds", type=float, default=20.0, metavar="S", help="per phase (20 s)")
     a.add_argument("--json", action="store_true")
     a.set_defaults(func=run_api)
-    from app.cli import engine_cmd, faults_cmd
+    from app.cli import engine_cmd, faults_cmd, soak_cmd
 
     engine_cmd.add_bench_parser(bsub)
     faults_cmd.add_bench_parser(bsub)
+    soak_cmd.add_bench_parser(bsub)
     pl = bsub.add_parser("platform", help="motion platform: tracking error and limits per scenario")
     pl.add_argument("--duration", type=float, default=60.0, metavar="S", help="per scenario (60)")
     pl.add_argument("--seed", type=int, default=0)

@@ -2,8 +2,9 @@
 
 The engine runs in its own process (:mod:`app.engine_host`); this class wraps one
 :class:`~app.engine_host.EngineHandle` for the async app. The command ring has a single
-producer, so every command goes through one lock, in a worker thread (a command waits up to
-a second for its reply and must not hold up the event loop). The heartbeat the engine
+producer (the handle serialises sending, not waiting: an E-STOP never queues behind a
+load), and every command runs in a worker thread (it waits for its reply and must not
+hold up the event loop). The heartbeat the engine
 checks comes from the heartbeat agent, a process of its own (:mod:`app.heartbeat_agent`);
 this side writes only a progress beat, from its event loop every 0.1 s. If this process
 dies, is stopped, or its event loop makes no progress for the hung timeout, the agent stops
@@ -34,6 +35,7 @@ STATE_NAMES = {code: name for name, code in STATE_CODES.items()}
 FAULT_NAMES = {code: name for name, code in FAULT_CODES.items()} | {0: ""}
 WATCH_PERIOD_S = 0.02
 """How often the watcher thread looks for a dead engine process."""
+LOAD_TIMEOUT_S = 30.0
 PROGRESS_PERIOD_S = 0.1
 """The event loop's progress beat (the agent's hung timeout is 5 s: 50 beats)."""
 RECENT_TICKS = 10_000
@@ -157,8 +159,10 @@ class EngineService:
         handle = self.handle
         if handle is None or not handle.alive:
             raise EngineError(self.last_error or "the engine is not running")
-        with self._lock:
-            reply: Reply = handle.command(name, args, text, authorised)
+        # A load is answered once its scenario is built (off the engine's tick): seconds on
+        # a busy machine, where every other command is answered within a tick.
+        timeout_s = LOAD_TIMEOUT_S if name == "load" else 1.0
+        reply: Reply = handle.command(name, args, text, authorised, timeout_s=timeout_s)
         return CommandOutcome(reply.accepted, reply.reason, state_name(reply.state))
 
     async def command(

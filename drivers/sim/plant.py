@@ -41,6 +41,9 @@ class SimRigDriver:
     """
 
     name = "sim"
+    simulated_time = True
+    """The plant's time is whatever ``read(t)`` is given: it stands still while its host
+    process does (see :attr:`drivers.base.RigDriver`)."""
 
     def __init__(self, config: SimRigConfig | None = None) -> None:
         cfg = SimRigConfig() if config is None else config

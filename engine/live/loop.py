@@ -7,8 +7,16 @@ read the driver (platform encoders re-zeroed, the deck's attitude by forward kin
 command → write the driver → the virtual rider's hands (sim rig) → one telemetry sample
 into the shared ring. Nothing in a tick
 does I/O but the driver and the shared block, designs gains or allocates more than a few
-small tuples; session set-up (scenario, gains, calibration) happens in :meth:`load` and
-in the homing state, never in a running tick.
+small tuples.
+
+Homing is a lifecycle of phases the same loop steps tick by tick, every tick under the
+supervisor with its checks (docs/safety.md): the calibration sweep (the rollers driven by
+:class:`~engine.calibration.CalibrationSweep`), then the design (the fit, the controllers
+and observers, the platform's terrain targets: too slow for a tick, so built by
+:class:`~engine.live.worker.OffTickWorker` while the loop holds the rig with zero torque),
+then the platform onto its zero sensors. A loaded session's scenario is built off the tick
+the same way. Results are swapped in at a tick boundary; only the loop thread writes to
+the driver.
 """
 
 from __future__ import annotations
@@ -18,19 +26,21 @@ import os
 import time
 from collections.abc import Callable
 from dataclasses import dataclass, field
+from enum import Enum
 
-from drivers.base import HandTorqueInput, RigDriver, RigSensors, motor_command
-from engine.calibration import CalibrationError, run_calibration
+from drivers.base import HandTorqueInput, RigCommand, RigDriver, RigSensors, motor_command
+from engine.calibration import CalibrationError, CalibrationSweep, SweepData, fit_sweep
 from engine.chair import ChairState
 from engine.haptics import HapticRenderer
 from engine.live.channel import Channel, EngineStatus
-from engine.live.link_hold import link_held
 from engine.live.rtsched import JitterStats, sleep_until_ns
+from engine.live.worker import JobResult, OffTickWorker
 from engine.params import SimParams
 from engine.platform import (
     HomingOutcome,
     PlatformConfig,
     PlatformController,
+    TerrainTargets,
     default_platform,
     rig_platform,
 )
@@ -55,6 +65,24 @@ ORPHAN_EXIT_S = (2.0, 10.0)
 heartbeat timeout has braked the rollers by then), at the latest after 10 s."""
 TEST_STALL_MAX_TICKS = 10_000
 TEST_STALL_MAX_MS = 20.0
+
+
+_HOLD = motor_command(0.0, 0.0)
+"""Zero torque, the platform held: what homing proposes while it waits for a design."""
+
+
+def _design(
+    session: LoopSession, data: SweepData, platform: PlatformController | None
+) -> SessionDesign:
+    """The design job (off the tick): fit the sweep, design the renderer's observers and
+    controllers on it, and build the platform's terrain targets."""
+    cal = fit_sweep(data, session.params.rig)
+    left, right = cal.rim_models()
+    renderer = HapticRenderer(session.params, session.scenario.terrain, left, right)
+    targets = None
+    if platform is not None:
+        targets = TerrainTargets(session.scenario.terrain, platform.config.targets)
+    return SessionDesign(cal.to_dict(), renderer, targets)
 
 
 def make_supervisor(
@@ -95,6 +123,24 @@ class LoopSession:
     calibration: dict[str, object] = field(default_factory=dict)
 
 
+class HomingPhase(Enum):
+    """Where homing is (the supervisor's state is ``homing`` throughout)."""
+
+    NONE = "none"
+    SWEEP = "sweep"
+    DESIGN = "design"
+    PLATFORM = "platform"
+
+
+@dataclass(frozen=True)
+class SessionDesign:
+    """What the design job hands the loop: the calibration and what was designed on it."""
+
+    calibration: dict[str, object]
+    renderer: HapticRenderer
+    targets: TerrainTargets | None
+
+
 @dataclass
 class LoopReport:
     ticks: int
@@ -118,6 +164,7 @@ class LiveLoop:
         on_load: Callable[[str], LoopSession] | None = None,
         test_hooks: bool = False,
         platform: PlatformController | None = None,
+        loop_cpu: int | None = None,
     ) -> None:
         self.driver = driver
         self.human: HandTorqueInput | None = driver if isinstance(driver, HandTorqueInput) else None
@@ -148,6 +195,7 @@ class LiveLoop:
         self.rt_locked = False
         self.calibration_error = ""
         self._phys_t_s = 0.0
+        self._simulated_time = bool(getattr(driver, "simulated_time", False))
         self.test_hooks = test_hooks
         """Accept ``test_stall`` (fault-injection benches and tests only; off by default)."""
         self._stall_ticks = 0
@@ -156,6 +204,17 @@ class LiveLoop:
         """The app's pid: when it dies (even by SIGKILL) the loop stops the motors and ends,
         rather than living on as an orphan that holds the rig and real-time priority."""
         self._orphan_t_s: float | None = None
+        self.worker = OffTickWorker(loop_cpu)
+        """Builds designs and sessions off the tick (started before real-time is entered)."""
+        self._job = ""
+        """What the worker is doing for us: "design", "load" or ""."""
+        self._load_seq = -1
+        self.homing_phase = HomingPhase.NONE
+        self._sweep: CalibrationSweep | None = None
+        self._sweep_refused = ""
+        """Why the sweep refused to go on this tick (latched after the tick's checks)."""
+        self.job_wall_s: dict[str, float] = {}
+        """Wall time of the last design and load job [s] (the engine's final report)."""
         self._status_tick = 0
         self._fault_shown: object = None  # the FaultRecord whose detail the channel holds
         self._faults_shown = 0
@@ -187,10 +246,15 @@ class LiveLoop:
                 ok, reason = self._hand_command(t_s, args)
             elif name == "load":
                 ok, reason = self._load(text)
+                if ok:  # answered when the build is done (see _adopt)
+                    self._load_seq = seq
+                    continue
             elif name == "test_stall":
                 ok, reason = self._test_stall(args)
             elif name == "invalid":
                 ok, reason = False, "malformed command slot"
+            elif name == "arm" and self._job == "load":
+                ok, reason = False, "arm rejected: the session is still loading"
             else:
                 result = self.supervisor.handle(name, t_s, authorised=authorised)
                 ok, reason = result.accepted, result.reason
@@ -200,6 +264,7 @@ class LiveLoop:
                     # Every session calibrates afresh (and re-homes): the last session's
                     # renderer has drifted and the rider's chair may have changed.
                     self.session.renderer = None
+                    self._end_homing()
                     # The new renderer starts the chair at the route's start: so must the
                     # virtual rider (its route progress and push rhythm), or after a cleared
                     # fault it thinks it has arrived and stops pushing.
@@ -241,88 +306,104 @@ class LiveLoop:
         return True, "ok"
 
     def _load(self, text: str) -> tuple[bool, str]:
+        """Start building the session ``text`` names off the tick; (True, "") when it is
+        under way (the reply follows when it is built)."""
         if self.supervisor.state not in ("idle", "finished"):
             return False, f"load rejected: state is {self.supervisor.state}, allowed from idle"
         if self.on_load is None:
             return False, "load: not supported by this engine"
-        try:
-            with link_held(self.driver):  # building a session (its terrain) sends no COMMAND
-                self.session = self.on_load(text)
-        except Exception as exc:  # untrusted input must never take the loop down
-            return False, f"load failed: {exc}"
-        return True, "loaded"
+        if self._job:
+            return False, f"load rejected: the engine is busy ({self._job})"
+        on_load = self.on_load
+        self.worker.submit(lambda: on_load(text))
+        self._job = "load"
+        return True, ""
 
-    # -- homing: calibration of the rollers ------------------------------------------------
-    def _home(self) -> None:
-        session = self.session
-        t0 = self._t0_ns
+    # -- homing: a lifecycle of phases, one step per tick ----------------------------------
+    def _homing_command(self, t_s: float, sensors: RigSensors) -> RigCommand:
+        """This homing tick's proposal (the supervisor checks and clamps it)."""
+        phase = self.homing_phase
+        if phase is HomingPhase.NONE:
+            self._sweep = CalibrationSweep(self.session.params.rig, 1e9 / self.period_ns)
+            self.supervisor.begin_sweep()
+            self.homing_phase = phase = HomingPhase.SWEEP
+        if phase is HomingPhase.SWEEP:
+            sweep = self._sweep
+            assert sweep is not None
+            try:
+                command = sweep.step(t_s, sensors)
+            except CalibrationError as exc:
+                # Latched after this tick's checks: a count glitch reads as an overspeed
+                # to the sweep too, and the supervisor's code (encoder_jump) names it.
+                self._sweep_refused = str(exc)
+                return _HOLD
+            if sweep.done:
+                self._sweep = None
+                self.supervisor.end_sweep()
+                self.homing_phase = HomingPhase.DESIGN
+                session, data, platform = self.session, sweep.data(), self.platform
+                self.worker.submit(lambda: _design(session, data, platform))
+                self._job = "design"
+            return command
+        if phase is HomingPhase.PLATFORM and self.platform is not None:
+            return motor_command(0.0, 0.0, self.platform.homing_update(t_s, sensors))
+        return _HOLD  # the design is being built: zero torque, the platform held
 
-        def clock() -> float:
-            return (time.monotonic_ns() - t0) * 1e-9
+    def _calibration_failed(self, reason: str, t_s: float) -> None:
+        """A refused sweep or fit latches a fault with its reason (the app and the
+        telemetry show it; a clinician clears it); the supervisor zeroes the motors."""
+        self._end_homing()
+        if self.supervisor.state == "homing":
+            self.calibration_error = reason
+            self.supervisor.report_fault(FaultCode.CALIBRATION_FAILED, reason, t_s)
 
-        sweep_ticks = [0]
+    def _end_homing(self) -> None:
+        """Homing is over or abandoned (stop, e-stop, fault, a new arm)."""
+        if self._job == "design":
+            self.worker.abandon()
+            self._job = ""
+        self._sweep = None
+        self.supervisor.end_sweep()
+        self.homing_phase = HomingPhase.NONE
 
-        def abort() -> str:
-            # Called every tick of the sweep: keep the status block fresh (the app sees
-            # "homing", not the stale state of before the arm, and the engine's beat).
-            sweep_ticks[0] += 1
-            if sweep_ticks[0] % 10 == 1:
-                self._publish_status(self._status_tick, clock())
-            reason = self._handle_commands(clock())
-            if reason:
-                return reason
-            if not self.running:  # SIGTERM during the sweep
-                return self.exit_reason or "stopping"
-            # The sweep moves the wheels: a lost app stops it, as it stops a session.
-            counter, beat_ns = self.channel.app_heartbeat()
-            limit = self.supervisor.limits.app_heartbeat_timeout_s
-            if counter > 0 and (time.monotonic_ns() - beat_ns) * 1e-9 > limit:
-                return "app heartbeat lost"
-            return ""
-
-        try:
-            cal = run_calibration(
-                self.driver,
-                session.params.rig,
-                session.params.chair.wheel_radius_m,
-                rate_hz=1e9 / self.period_ns,
-                clock=clock,
-                abort=abort,
-                hold=lambda: link_held(self.driver),
+    def _adopt(self, done: JobResult[object], t_s: float) -> None:
+        """A job finished: swap its result in at this tick boundary."""
+        job, self._job = self._job, ""
+        self.job_wall_s[job] = done.wall_s
+        if job == "load":
+            ok = not done.error and self.supervisor.state in ("idle", "finished")
+            if ok:
+                assert isinstance(done.value, LoopSession)
+                self.session = done.value
+                reason = "loaded"
+            elif done.error:
+                reason = f"load failed: {done.error}"
+            else:
+                reason = f"load dropped: state is {self.supervisor.state}"
+            if not ok:
+                self.rejected += 1
+            self.channel.reply(
+                self._load_seq, ok, STATE_CODES.get(self.supervisor.state, -1), reason
             )
-        except CalibrationError as exc:
-            # A refused sweep latches a fault with its reason (the app and the telemetry
-            # show it; a clinician clears it): the motors are already at zero (the sweep's
-            # safe_stop) and nothing has moved the platform. A sweep aborted by a stop or
-            # an e-stop command has left homing already and keeps that state.
-            self.calibration_error = str(exc)
-            if self.supervisor.state == "homing":
-                self.supervisor.report_fault(FaultCode.CALIBRATION_FAILED, str(exc), clock())
-            self._resume_clock(clock())
             return
-        left, right = cal.rim_models()
+        if self.supervisor.state != "homing" or self.homing_phase is not HomingPhase.DESIGN:
+            return  # homing was left meanwhile
+        if done.error:
+            self._calibration_failed(done.error, t_s)
+            return
+        design = done.value
+        assert isinstance(design, SessionDesign)
+        self.session.renderer = design.renderer
+        self.session.calibration = design.calibration
         platform = self.platform
-        with link_held(self.driver):  # the controllers' design sends no COMMAND
-            renderer = HapticRenderer(session.params, session.scenario.terrain, left, right)
-            if platform is not None:
-                platform.begin_session(session.scenario.terrain)
-        session.renderer = renderer
-        session.calibration = cal.to_dict()
+        self.homing_phase = HomingPhase.PLATFORM
         # ``homed`` follows once the platform has found its zero sensors and re-zeroed
         # (see _homing_step); a rig without actuators is there already.
         if platform is not None:
+            platform.begin_session(self.session.scenario.terrain, design.targets)
             platform.start_homing()
         if not self.supervisor.level_setpoints_m:
-            self.supervisor.handle("homed", clock())
-        self._resume_clock(clock())
-
-    def _resume_clock(self, t_s: float) -> None:
-        """The sweep ran its own deadlines and clock: resume ours from now (after a failed
-        sweep too, or the next tick would count the whole sweep as one late tick)."""
-        self._deadline_ns = time.monotonic_ns() + self.period_ns
-        self._phys_t_s = t_s
-        self.stats._last_ns = 0
-        self._last_counts = None  # the sweep moved the wheels: no speed across it
+            self.supervisor.handle("homed", t_s)
 
     # -- the loop ------------------------------------------------------------------------
     def run(self, max_seconds: float | None = None) -> LoopReport:
@@ -337,11 +418,16 @@ class LiveLoop:
         while self.running:
             now = sleep_until_ns(self._deadline_ns)
             stats.record(now)
-            # The tick acts on its own slot of the tick clock (one nominal period after the
-            # last), not on when the OS woke us: the renderer integrates with the nominal
-            # period and a simulated rig advances by exactly it, so a late wake-up costs
-            # timing (counted below) but never skews the physics.
-            self._phys_t_s += self.dt_s
+            # The tick acts on its own slot of the tick clock, not on when the OS woke us:
+            # a late wake-up costs timing (counted below), never skews the tick's time.
+            # A rig on its own clock (a board) kept moving through slots skipped after a
+            # stall, so they count: counting only ticks run let the tick clock fall behind
+            # the board's by every stall, and a serial reading after a 6 ms stall showed
+            # 6 ms of motion in 1 ms of tick time (`encoder_jump` in the calibration
+            # sweep). The sim rig's plant stands still while this process does: there
+            # one tick is one period, and the renderer, which integrates by the period,
+            # never sees a jump no rig made.
+            self._phys_t_s = self._tick_time_s()
             self._tick(self._phys_t_s, now)
             if self._stall_ticks:  # test hook (off unless test_hooks): an overrunning tick
                 self._stall_ticks -= 1
@@ -371,10 +457,17 @@ class LiveLoop:
             if end_ns is not None and now >= end_ns:
                 break
         self.driver.safe_stop()
+        self.worker.close()
         self._publish_status(tick, (time.monotonic_ns() - self._t0_ns) * 1e-9)
         return LoopReport(
             tick, stats.missed, stats.summary(), max_run, self.commands, self.rejected
         )
+
+    def _tick_time_s(self) -> float:
+        """This tick's time [s] (see the comment in :meth:`run`)."""
+        if self._simulated_time:
+            return self._phys_t_s + self.dt_s
+        return (self._deadline_ns - self._t0_ns) * 1e-9
 
     def _orphaned(self, t_s: float) -> bool:
         """True once the app is gone and it is time to leave (see ORPHAN_EXIT_S)."""
@@ -400,18 +493,24 @@ class LiveLoop:
             sensors = platform.correct(sensors)
             deck_pitch, deck_roll = platform.measure(sensors.actuator_positions_m)
         self._handle_commands(t_s)
+        if self._job and self.worker.pending is not None:
+            done = self.worker.poll()
+            if done is not None:
+                self._adopt(done, t_s)
         state = sup.state
-        if state == "homing" and self.session.renderer is None:
-            self._home()
-            return
+        if state != "homing" and self.homing_phase is not HomingPhase.NONE:
+            self._end_homing()
         renderer = self.session.renderer
         self._update_speed(sensors)
         homing = state == "homing"
         if homing:
-            # Calibrated: drive the platform actuators slowly onto their zero sensors.
-            setpoints = platform.homing_update(t_s, sensors) if platform is not None else ()
-            proposed = motor_command(0.0, 0.0, setpoints)
-            speed_l, speed_r = self._speed
+            # The sweep, then the design (off the tick), then the platform onto its zero
+            # sensors: each a phase of this one loop (see the module's docstring).
+            proposed = self._homing_command(t_s, sensors)
+            sweep = self._sweep
+            speed_l, speed_r = (
+                sweep.speed_mps if sweep is not None and sweep.speed_ready else self._speed
+            )
             chair = None
         elif state == "running" and renderer is not None:
             if sup.needs_resync:
@@ -438,8 +537,14 @@ class LiveLoop:
             t_s, sensors, proposed, speed_l, speed_r, deck_pitch, deck_roll, self._overrun, hb_age
         )
         driver.write(final if platform is None else platform.to_rig_command(final))
-        if homing and sup.state == "homing":
-            self._homing_step(t_s, sensors)
+        if homing:
+            if self._sweep_refused:
+                reason, self._sweep_refused = self._sweep_refused, ""
+                self._calibration_failed(reason, t_s)
+            if sup.state == "homing" and self.homing_phase is HomingPhase.PLATFORM:
+                self._homing_step(t_s, sensors)
+            if sup.state != "homing":  # homed, or a fault, stop or e-stop this tick
+                self._end_homing()
         hand_l, hand_r = self._hands(t_s, chair, sensors)
         exec_us = (time.monotonic_ns() - now_ns) * 1e-3
         lateness_us = (now_ns - self._deadline_ns) * 1e-3

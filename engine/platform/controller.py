@@ -145,9 +145,12 @@ class PlatformController:
 
     # -- a session --------------------------------------------------------------------------
 
-    def begin_session(self, terrain: TerrainSampler) -> None:
-        """A new session on ``terrain``: its targets, and its first warning still to come."""
-        self.targets = TerrainTargets(terrain, self.config.targets)
+    def begin_session(self, terrain: TerrainSampler, targets: TerrainTargets | None = None) -> None:
+        """A new session on ``terrain``: its targets (``targets``, built off the tick by
+        the live loop's design job, or built here), and its first warning still to come."""
+        self.targets = (
+            targets if targets is not None else TerrainTargets(terrain, self.config.targets)
+        )
         self._warned = False
         self.warning = ""
 

@@ -2,34 +2,26 @@
 
 :class:`LoopHarness` builds a :class:`~engine.live.loop.LiveLoop` on a sim rig and a real
 shared-memory channel, and calls its ``_tick`` back to back (no sleeping; the tick clock
-advances by one period each call), beating the app heartbeat. The roller calibration sweep
-normally runs in real time for 4 s; here it runs on its own fresh copy of the rig on the
-simulated clock (same seed, same truth), so homing the platform is what the tests see.
+advances by one period each call), beating the app heartbeat. Homing is stepped as the
+loop steps it: the roller sweep tick by tick on the simulated clock, the design on the
+loop's worker thread (the harness ticks on, holding the rig, until it is swapped in), then
+the platform onto its zero sensors.
 """
 
 from __future__ import annotations
 
 import time
-from typing import Any
 
 import pytest
 
-import engine.live.loop as loop_mod
 from app.engine_host import SessionSpec, build_session
 from app.simulation import sim_rig_config
 from drivers.sim import SimActuatorConfig, SimRigDriver
-from engine.calibration import run_calibration
 from engine.live.channel import TELEMETRY_FIELDS, Channel
 from engine.live.loop import LiveLoop, make_supervisor
 from engine.platform import PlatformConfig, PlatformController
 
 RATE_HZ = 1000.0
-
-
-def _fast_calibration(
-    driver: Any, rig: Any, wheel_radius_m: float, rate_hz: float, **_: Any
-) -> Any:
-    return run_calibration(SimRigDriver(driver.config), rig, wheel_radius_m, rate_hz=rate_hz)
 
 
 class LoopHarness:
@@ -42,11 +34,6 @@ class LoopHarness:
         seed: int = 0,
         platform: PlatformConfig | None = None,
     ) -> None:
-        monkeypatch.setattr(loop_mod, "run_calibration", _fast_calibration)
-        # The harness owns the clock: the sweep's real-time resume would set it back.
-        monkeypatch.setattr(
-            LiveLoop, "_resume_clock", lambda self, t_s: setattr(self, "_last_counts", None)
-        )
         self.channel = Channel.create(1 << 16)
         self.session = build_session(
             SessionSpec(scenario=scenario, rider=rider, seed=seed), RATE_HZ
@@ -67,6 +54,7 @@ class LoopHarness:
         self.channel.beat()
 
     def close(self) -> None:
+        self.loop.worker.close()
         self.channel.close()
 
     def command(self, name: str, authorised: bool = False) -> None:
