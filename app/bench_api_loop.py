@@ -162,7 +162,7 @@ def window_figures(
     from app.db.engine import make_engine, make_session_factory
     from app.db.models import TrainingSession
     from app.telemetry_query import read_telemetry
-    from engine.live.loop import STATE_CODES
+    from engine.codes import STATE_CODES
 
     period_us = 1e6 / rate_hz
     engine = make_engine(db_url)

@@ -70,9 +70,16 @@ class ServerUnderTest:
     """``wheelsim serve`` in a process group of its own: a Ctrl-C on the bench must not
     reach it (and its engine) before the bench has stopped the session."""
 
-    def __init__(self, data_dir: Path, db_url: str, viewer: bool = False) -> None:
+    def __init__(
+        self,
+        data_dir: Path,
+        db_url: str,
+        viewer: bool = False,
+        rig_args: list[str] | None = None,
+    ) -> None:
         """``viewer``: serve the 3-D view too (the viewer and dashboard benches, the browser
-        tests); the API bench measures the API alone."""
+        tests); the API bench measures the API alone. ``rig_args``: instead of
+        ``--rig sim`` (the soak's serial rig: ``--rig serial --serial-port PATH``)."""
         self.port = _free_port()
         self.base_url = f"http://127.0.0.1:{self.port}"
         self.log_path = data_dir / "server.log"
@@ -83,7 +90,7 @@ class ServerUnderTest:
             if not k.upper().startswith("WHEELSIM_") or k == "WHEELSIM_NATIVE"  # CI's require
         }
         env["PYTHONPATH"] = os.pathsep.join(p for p in (root, env.get("PYTHONPATH")) if p)
-        cmd = [sys.executable, "-m", "app.cli.main", "serve", "--rig", "sim"]
+        cmd = [sys.executable, "-m", "app.cli.main", "serve", *(rig_args or ["--rig", "sim"])]
         cmd += [] if viewer else ["--no-viewer"]
         cmd += ["--port", str(self.port), "--data-dir", str(data_dir), "--db", db_url]
         with open(self.log_path, "wb") as log:

@@ -3,12 +3,13 @@
 A clinic's day in minutes: one engine process (as the app keeps it), N sessions one after
 the other, each run for S seconds with the virtual rider (sim rig) or a steady 5 N·m hand
 push on both rims (the serial rig against the board emulator in its own process).
-Optionally a web workload runs meanwhile in other processes (:mod:`app.bench_load`:
-uvicorn serving 1 s telemetry blocks as JSON into SQLite to several keep-alive clients).
+This is the engine alone, driven as the app drives it (:class:`EngineHandle`); with
+``--load web`` the sessions go through the clinic app itself under a clinic's load instead
+(:mod:`app.bench_soak_app`).
 
 Every stop that no one asked for is a *spontaneous fault*: the session's record keeps its
 code and detail, what the loop was doing (state, missed deadlines and the worst lateness
-so far), whether the web load was running, and the machine's load average. Set-up is
+so far) and the machine's load average. Set-up is
 **not** retried: a session whose calibration faults counts as a spontaneous fault.
 """
 
@@ -28,7 +29,7 @@ from app.fault_bench import (
     clear_fault_when_quiet,
     wait_state,
 )
-from engine.live.loop import STATE_CODES
+from engine.codes import STATE_CODES
 
 
 @dataclass
@@ -124,34 +125,27 @@ def _settle(handle: EngineHandle) -> None:
 def run_soak(
     rig: str, sessions: int, seconds: float, load: str, progress: Any = None
 ) -> dict[str, Any]:
-    """Run the soak; returns the JSON document (``progress(rec)`` after each session)."""
-    from app.bench_load import WebLoad
+    """Run the soak; returns the JSON document (``progress(rec)`` after each session).
+    ``load="web"``: through the clinic app under a clinic's load (:mod:`app.bench_soak_app`)."""
+    if load == "web":
+        from app.bench_soak_app import run_app_soak
+
+        return run_app_soak(rig, sessions, seconds, progress)
 
     board = BoardProcess(seed=0, rt_priority=70).start() if rig == "serial" else None
-    web = None
     records: list[SoakSession] = []
     started = time.monotonic()
     handle: EngineHandle | None = None
     try:
         handle = EngineHandle(bench_config(board)).start()
-        if load == "web":
-            # Generous: every session's homing (~5–8 s), its run and the pause after it.
-            web = WebLoad(seconds=sessions * (seconds + 15.0) + 30.0)
-            web.start()
         for i in range(sessions):
             rec = _run_one(handle, board, i, seconds)
-            if rec.context:
-                rec.context["web_load_running"] = web is not None
             records.append(rec)
             if progress is not None:
                 progress(rec)
             _settle(handle)
-        web_stats = web.stop() if web is not None else {}
-        web = None
     finally:
         final = handle.stop() if handle is not None else {}
-        if web is not None:
-            web.stop()
         if board is not None:
             board.stop()
     spontaneous = [r for r in records if r.result.startswith("fault")]
@@ -169,8 +163,9 @@ def run_soak(
             "missed": report.get("missed"),
             "jitter_us": report.get("jitter_us"),
             "overruns_max_run": report.get("overruns_max_run"),
+            "overrun_runs": report.get("overrun_runs", []),
         },
         "driver": final.get("driver", {}),
-        "web_load": {k: v for k, v in web_stats.items() if k != "latencies"},
+        "web_load": {},
         "per_session": [asdict(r) for r in records],
     }

@@ -37,7 +37,7 @@ from app.db.engine import make_engine, make_session_factory
 from app.db.models import Base, Patient, Scenario, TelemetryChunk, TrainingSession
 from app.services.recorder import SessionRecorder
 from app.telemetry_query import csv_stream, iter_telemetry
-from engine.live.channel import TELEMETRY_FIELDS
+from engine.codes import TELEMETRY_FIELDS
 
 SEGMENT_S = 90.0
 RATE_HZ = 1000.0

@@ -41,8 +41,8 @@ from typing import Any
 
 from app.engine_host import EngineConfig, EngineError, EngineHandle, SessionSpec
 from drivers.serial.emulator import FAULTS as EMULATOR_FAULTS
+from engine.codes import FAULT_CODES, STATE_CODES
 from engine.live.channel import Reply
-from engine.live.loop import FAULT_CODES, STATE_CODES
 
 STATE_NAMES = {v: k for k, v in STATE_CODES.items()}
 FAULT_NAMES = {v: k for k, v in FAULT_CODES.items()}
@@ -51,16 +51,20 @@ FAULT_NAMES = {v: k for k, v in FAULT_CODES.items()}
 _SEQ, _T, _SPEED_L, _SPEED_R, _MOTOR_L, _MOTOR_R, _STATE, _FAULT = 0, 1, 7, 8, 11, 12, 17, 18
 _LATENESS = 21  # lateness_us
 _RUNNING = float(STATE_CODES["running"])
+_HOMING = float(STATE_CODES["homing"])
 _SAFE_STATES = (float(STATE_CODES["fault"]), float(STATE_CODES["estop"]))
 
 BOARD_FAULTS: tuple[str, ...] = EMULATOR_FAULTS
 """Faults injected in the emulator (the others are injected in the engine or the app)."""
+SWEEP_FAULTS: tuple[str, ...] = ("sweep_encoder_jump", "sweep_torque_overreport", "sweep_link_drop")
+"""Board faults injected during homing's calibration sweep, the rollers driven at > 0.5 m/s."""
 FAULTS: tuple[str, ...] = (
     *BOARD_FAULTS,
     "estop_command",
     "overrun_storm",
     "app_heartbeat_lost",
     "process_kill",
+    *SWEEP_FAULTS,
 )
 WIRE_FAULTS = ("corrupt", "truncate", "replay")
 
@@ -87,6 +91,10 @@ EXPECTED_CODES: dict[str, tuple[str, ...]] = {
     "silent": ("driver_heartbeat_lost", "link_lost"),
     "encoder_stuck": ("encoder_stale",),
     "encoder_jump": ("encoder_jump",),
+    "torque_overreport": ("torque_limit",),
+    "sweep_encoder_jump": ("encoder_jump",),
+    "sweep_torque_overreport": ("torque_limit",),
+    "sweep_link_drop": ("driver_heartbeat_lost", "link_lost"),
     "limit_switch": ("limit_switch",),
     "estop": ("estop_input",),
     "estop_command": ("estop_command",),
@@ -98,6 +106,10 @@ BOUND_MS: dict[str, float] = {
     "silent": LINK_TIMEOUT_MS + TICK_MS,
     "encoder_stuck": 50.0 + 2 * TICK_MS,  # encoder_stale_s frozen at > 0.1 m/s
     "encoder_jump": 2 * TICK_MS,  # the next STATE, the next tick
+    "torque_overreport": 2 * TICK_MS,
+    "sweep_encoder_jump": 2 * TICK_MS,
+    "sweep_torque_overreport": 2 * TICK_MS,
+    "sweep_link_drop": LINK_TIMEOUT_MS + TICK_MS,
     "limit_switch": 2 * TICK_MS,
     "estop": 2 * TICK_MS,
     "estop_command": 2 * TICK_MS,  # also checked in ticks from the reply's tick
@@ -445,6 +457,43 @@ def live_session(
             board.stop()
 
 
+@contextlib.contextmanager
+def sweep_session(seed: int = 0) -> Any:
+    """The serial rig armed against a fresh board process, in homing's calibration sweep
+    with the rollers driven faster than 0.5 m/s; cleans everything up."""
+    board = BoardProcess(seed=seed).start()
+    handle: EngineHandle | None = None
+    try:
+        handle = EngineHandle(bench_config(board, seed, test_hooks=True)).start()
+        watch = Watch(handle)
+        reply = handle.command("arm")
+        if not reply.accepted:
+            raise SetupError(f"arm refused: {reply.reason}")
+
+        def sweeping() -> bool:
+            last = watch.latest()
+            return last is not None and last[_STATE] == _HOMING and last[_SPEED_L] > 0.5
+
+        if not watch.run_until(sweeping, 5.0):
+            last = watch.latest()
+            got = "no telemetry" if last is None else f"{state_name(last)} {fault_name(last)}"
+            raise SetupError(f"the sweep did not reach 0.5 m/s ({got})")
+        yield Session(board, handle, watch)
+    finally:
+        if handle is not None:
+            handle.stop()
+        board.stop()
+
+
+def run_sweep_fault(s: Session, name: str) -> FaultRow:
+    """A board fault during the sweep: the supervisor's checks run there as in a session."""
+    fault = name.removeprefix("sweep_")
+    inj = _inject_board(s, fault)
+    s.watch.run_until(lambda: _first_fault(s.watch.after(inj)) is not None, 1.0)
+    s.watch.wait(0.1)
+    return _fault_row(name, s, inj, BOUND_MS[name])
+
+
 # ------------------------------------------------------------------------------- faults
 def _fault_row(name: str, s: Session, inj_ns: int, bound_ms: float) -> FaultRow:
     """Common evaluation: detection, zero torque for good, the expected code."""
@@ -790,6 +839,9 @@ def run_fault(name: str, seed: int = 0) -> FaultRow:
 
 
 def _run_once(name: str, seed: int) -> FaultRow:
+    if name in SWEEP_FAULTS:
+        with sweep_session(seed) as s:
+            return run_sweep_fault(s, name)
     rig = "sim" if name in SIM_FAULTS else "serial"
     with live_session(rig=rig, seed=seed) as s:
         if name in WIRE_FAULTS:

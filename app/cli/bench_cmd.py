@@ -38,6 +38,12 @@ def add_parser(sub: Any) -> None:
     f = bsub.add_parser("fidelity", help="rendering fidelity per scenario, mode and controller")
     f.add_argument("--duration", type=float, default=30.0, metavar="S", help="per run (30 s)")
     f.add_argument("--seed", type=int, default=0)
+    f.add_argument(
+        "--seeds",
+        type=_seed_range,
+        metavar="A-B",
+        help="also run seeds A to B and report the worst beside --seed's figure",
+    )
     f.add_argument("--rate", type=float, default=1000.0, metavar="HZ")
     f.add_argument("--scenario", action="append", help="only these (repeatable)")
     f.add_argument("--mode", action="append", choices=MODES, help="only these modes")
@@ -135,6 +141,18 @@ def run_telemetry(args: argparse.Namespace) -> int:
     return run(args)
 
 
+def _seed_range(text: str) -> range:
+    """``A-B`` (inclusive, 0 ≤ A ≤ B, at most 100 seeds) for ``--seeds``."""
+    try:
+        a_text, b_text = text.split("-")
+        a, b = int(a_text), int(b_text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"expected A-B, for example 0-9, got {text!r}") from None
+    if not 0 <= a <= b or b - a >= 100:
+        raise argparse.ArgumentTypeError(f"{text!r}: need 0 ≤ A ≤ B and at most 100 seeds")
+    return range(a, b + 1)
+
+
 def run_fidelity(args: argparse.Namespace) -> int:
     check_duration(args.duration)
     scenarios = args.scenario or builtin_scenario_names()
@@ -155,19 +173,29 @@ def run_fidelity(args: argparse.Namespace) -> int:
                 },
             )
             res = simulate(params, scenario, rider, args.duration, seed=args.seed)
-            rows.append(
-                {
-                    "scenario": name,
-                    "mode": mode,
-                    "controller": ctrl,
-                    "rider": rider.name,
-                    "rms_speed_error_pct": res.fidelity.rms_speed_error_pct,
-                    "end_position_error_m": res.fidelity.end_position_error_m,
-                    "realtime_factor": res.realtime_factor,
-                    "distance_m": res.distance_m,
-                    "duration_s": args.duration,
+            row: dict[str, Any] = {
+                "scenario": name,
+                "mode": mode,
+                "controller": ctrl,
+                "rider": rider.name,
+                "rms_speed_error_pct": res.fidelity.rms_speed_error_pct,
+                "end_position_error_m": res.fidelity.end_position_error_m,
+                "realtime_factor": res.realtime_factor,
+                "distance_m": res.distance_m,
+                "duration_s": args.duration,
+            }
+            if args.seeds is not None:
+                per_seed = {
+                    seed: simulate(
+                        params, scenario, rider, args.duration, seed=seed
+                    ).fidelity.rms_speed_error_pct
+                    for seed in args.seeds
                 }
-            )
+                worst = max(per_seed, key=lambda k: per_seed[k])
+                row["seeds"] = f"{args.seeds.start}-{args.seeds.stop - 1}"
+                row["worst_rms_speed_error_pct"] = per_seed[worst]
+                row["worst_seed"] = worst
+            rows.append(row)
             if progress is not None:
                 progress((i + 1) / len(combos))
     if args.json:
@@ -183,6 +211,7 @@ def run_fidelity(args: argparse.Namespace) -> int:
             "end_position_error_m",
             "realtime_factor",
             "distance_m",
+            *(["worst_rms_pct (seeds)", "worst_seed"] if args.seeds is not None else []),
         ],
         [
             (
@@ -193,6 +222,11 @@ def run_fidelity(args: argparse.Namespace) -> int:
                 r["end_position_error_m"],
                 r["realtime_factor"],
                 r["distance_m"],
+                *(
+                    [f"{r['worst_rms_speed_error_pct']:.3f} ({r['seeds']})", r["worst_seed"]]
+                    if args.seeds is not None
+                    else []
+                ),
             )
             for r in rows
         ],

@@ -18,7 +18,7 @@ from typing import Any
 from app.cli.errors import UsageError
 from app.cli.output import print_json, print_table
 from app.engine_host import EngineConfig, EngineError, EngineHandle, SessionSpec
-from engine.live.loop import STATE_CODES
+from engine.codes import STATE_CODES
 
 STATE_NAMES = {v: k for k, v in STATE_CODES.items()}
 
@@ -115,7 +115,7 @@ def run_engine(args: argparse.Namespace) -> int:
 
 
 def _fault_label(number: int) -> str:
-    from engine.live.loop import FAULT_CODES
+    from engine.codes import FAULT_CODES
 
     names = {v: k for k, v in FAULT_CODES.items()}
     return names.get(number, str(number))

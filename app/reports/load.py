@@ -25,7 +25,7 @@ from sqlalchemy.orm import Session
 
 from app.db.models import TelemetryChunk, TrainingSession
 from app.telemetry_codec import COLUMNS, PHYSICAL_COLUMNS, DecodedColumns, decode_columns
-from engine.live.channel import TELEMETRY_FIELDS
+from engine.codes import TELEMETRY_FIELDS
 
 F64 = NDArray[np.float64]
 REPORT_RATE_HZ = 200.0

@@ -21,7 +21,7 @@ from typing import Any, Literal
 from app.reports.context import SessionReport, software_version
 from app.telemetry_query import EXPORT_COLUMNS
 from engine.analysis import ANALYSIS_VERSION, Push, RouteSegment
-from engine.live.loop import FAULT_CODES, STATE_CODES
+from engine.codes import FAULT_CODES, STATE_CODES
 
 Table = Literal["pushes", "segments", "telemetry"]
 TABLES: tuple[Table, ...] = ("pushes", "segments", "telemetry")

@@ -26,8 +26,8 @@ from typing import Any
 from app.engine_host import EngineConfig, EngineError, EngineHandle, SessionSpec
 from app.heartbeat_agent import describe
 from app.services.loop_figures import jitter_figures
-from engine.live.channel import TELEMETRY_FIELDS, Channel, Reply
-from engine.live.loop import FAULT_CODES, STATE_CODES
+from engine.codes import FAULT_CODES, STATE_CODES, TELEMETRY_FIELDS
+from engine.live.channel import Channel, Reply
 
 log = logging.getLogger(__name__)
 

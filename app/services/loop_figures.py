@@ -14,7 +14,7 @@ from typing import Any
 import numpy as np
 import numpy.typing as npt
 
-from engine.live.channel import TELEMETRY_FIELDS
+from engine.codes import TELEMETRY_FIELDS
 
 _LATE = 1 + TELEMETRY_FIELDS.index("lateness_us")
 _EXEC = 1 + TELEMETRY_FIELDS.index("exec_us")

@@ -134,10 +134,16 @@ class SessionController:
         """Bring a finished or ready engine back to idle so a session can load."""
         state = engine.state()
         if state == "finished":
-            await engine.command("reset")
+            reply = await engine.command("reset")
         elif state in ("ready", "homing"):
-            await engine.command("stop")
-        return str(engine.state())
+            reply = await engine.command("stop")
+        else:
+            return str(state)
+        if not reply.accepted:
+            return str(engine.state())
+        # The status block lags a command's reply by up to 10 ticks: reading it at once
+        # still said "finished", and the first start after a session was always refused.
+        return str(await engine.wait_for_state({"idle"}, 1.0))
 
     # -- actions -----------------------------------------------------------------------
     async def start(self, db: Session, row: TrainingSession, user: User, request: Any) -> str:

@@ -18,7 +18,7 @@ from numpy.typing import NDArray
 
 from app.db.models import utcnow
 from app.telemetry_codec import COLUMNS, encode_chunk, split_contiguous
-from engine.live.loop import FAULT_CODES, STATE_CODES
+from engine.codes import FAULT_CODES, STATE_CODES
 
 STATE_NAMES = {code: name for name, code in STATE_CODES.items()}
 FAULT_NAMES = {code: name for name, code in FAULT_CODES.items()}

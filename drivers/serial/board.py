@@ -89,6 +89,8 @@ class BoardModel:
         self.encoder_stuck = False
         self.encoder_offset_counts = 0
         self.forced_limit_flags = 0
+        self.torque_overreport_nm = 0.0
+        """Non-zero: the left drive reports this torque whatever it is told (fault)."""
         """Limit-switch bits forced on (a switch tripped); those actuators are stopped."""
         # Session, sequence and watchdog.
         self.session = False
@@ -239,6 +241,8 @@ class BoardModel:
         self._torque_nm = (
             (sensors.motor_left_torque_nm, sensors.motor_right_torque_nm) if on else (0.0, 0.0)
         )
+        if self.torque_overreport_nm:  # a drive that does not do what it is told
+            self._torque_nm = (self.torque_overreport_nm, self._torque_nm[1])
         left = sensors.encoder_left_counts + self.encoder_offset_counts
         if self.encoder_stuck:
             left = self._stuck_counts

@@ -7,7 +7,8 @@ sends a STATE right after each applied COMMAND and otherwise every ``state_perio
 It runs in a thread (``start``/``stop``, for tests) or in the calling thread
 (``serve_forever``, for ``wheelsim emulator``). Faults (:data:`FAULTS`) are injected on the
 wire (``link_drop``, ``silent``, ``corrupt``, ``truncate``, ``replay``) or in the board's
-sensors (``encoder_stuck``, ``encoder_jump``, ``limit_switch``, ``estop``).
+sensors (``encoder_stuck``, ``encoder_jump``, ``limit_switch``, ``estop``,
+``torque_overreport``: the left drive reports :data:`OVERREPORT_NM`, a drive gone wrong).
 """
 
 from __future__ import annotations
@@ -36,6 +37,7 @@ FAULTS = (
     "encoder_jump",
     "limit_switch",
     "estop",
+    "torque_overreport",
 )
 LINK_DROP_S = 0.3
 """Default length of a ``link_drop`` [s]: no frames out, input ignored. Six times the
@@ -49,6 +51,9 @@ runs of five lost STATEs (a truncated frame takes its neighbour with it) came ev
 hundred ms, and the supervisor's 5-tick driver heartbeat rightly stopped the session — a
 link that bad is a fault, not noise (seen in CI on 2026-12-21)."""
 ENCODER_JUMP_COUNTS = 20_000
+OVERREPORT_NM = 15.0
+"""What ``torque_overreport`` makes the left drive report [N·m]: 1.5 × the host's default
+hard limit (safety.torque_hard_limit_nm, 10 N·m)."""
 _REPLAY_DEPTH = 16
 STALL_S = 0.005
 """A loop pass that wakes this much later than it asked [s] means this process was not
@@ -190,6 +195,8 @@ class BoardEmulator:
                 board.forced_limit_flags |= 2  # actuator 0's upper switch
             elif name == "estop":
                 board.estop_pressed = True
+            elif name == "torque_overreport":
+                board.torque_overreport_nm = OVERREPORT_NM
 
     def clear_fault(self, name: str | None = None) -> None:
         """Clear one fault, or all; a jump already taken stays in the counts."""
@@ -202,6 +209,8 @@ class BoardEmulator:
                     self.board.forced_limit_flags = 0
                 elif key == "estop":
                     self.board.estop_pressed = False
+                elif key == "torque_overreport":
+                    self.board.torque_overreport_nm = 0.0
 
     def set_estop(self, pressed: bool) -> None:
         """The hardware e-stop input."""

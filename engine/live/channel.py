@@ -32,51 +32,12 @@ from multiprocessing import shared_memory
 import numpy as np
 import numpy.typing as npt
 
+from engine.codes import COMMAND_CODES, COMMANDS, N_FIELDS
+
 BLOCK_PREFIX = "wheelsim_"
 MAGIC = 0x57534D31  # "WSM1"
 LAYOUT_VERSION = 4
 
-TELEMETRY_FIELDS: tuple[str, ...] = (
-    "t_s",
-    "x_m",
-    "y_m",
-    "heading_rad",
-    "pitch_rad",
-    "roll_rad",
-    "speed_left_mps",
-    "speed_right_mps",
-    "target_left_mps",
-    "target_right_mps",
-    "motor_left_nm",
-    "motor_right_nm",
-    "force_left_n",
-    "force_right_n",
-    "hand_left_nm",
-    "hand_right_nm",
-    "state",
-    "fault",
-    "platform_pitch_rad",
-    "platform_roll_rad",
-    "lateness_us",
-    "exec_us",
-)
-N_FIELDS = len(TELEMETRY_FIELDS)
-
-COMMANDS: tuple[str, ...] = (
-    "arm",
-    "start",
-    "pause",
-    "resume",
-    "stop",
-    "estop",
-    "clear_fault",
-    "reset",
-    "load",
-    "shutdown",
-    "hand",
-    "test_stall",
-)
-COMMAND_CODES = {name: i + 1 for i, name in enumerate(COMMANDS)}
 
 _HEADER = struct.Struct("<IIIIII")  # magic, version, telemetry slots, fields, cmd slots, reply
 _STATUS = struct.Struct("<qqdiiiiqdddq")

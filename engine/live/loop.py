@@ -31,6 +31,7 @@ from enum import Enum
 from drivers.base import HandTorqueInput, RigCommand, RigDriver, RigSensors, motor_command
 from engine.calibration import CalibrationError, CalibrationSweep, SweepData, fit_sweep
 from engine.chair import ChairState
+from engine.codes import FAULT_CODES, HAND_COMMAND_MAX_NM, HAND_COMMAND_MAX_S, STATE_CODES
 from engine.haptics import HapticRenderer
 from engine.live.channel import Channel, EngineStatus
 from engine.live.rtsched import JitterStats, sleep_until_ns
@@ -49,20 +50,10 @@ from engine.safety_limits import FaultCode, SafetyLimits
 from engine.scenario import Scenario
 from engine.supervisor import Supervisor
 
-STATE_CODES: dict[str, int] = {
-    name: i
-    for i, name in enumerate(
-        ("idle", "homing", "ready", "running", "paused", "finished", "fault", "estop")
-    )
-}
-FAULT_CODES: dict[str, int] = {code.value: i + 1 for i, code in enumerate(FaultCode)}
-"""Telemetry carries the fault as a number: 0 none, else 1 + its index in FaultCode."""
-HAND_COMMAND_MAX_S = 0.5
-"""A keyboard push holds for at most this long: a lost key-up cannot keep a motor going."""
-HAND_COMMAND_MAX_NM = 60.0
 ORPHAN_EXIT_S = (2.0, 10.0)
 """With the app process gone: leave once the motors are safe and ≥ 2 s have passed (the
 heartbeat timeout has braked the rollers by then), at the latest after 10 s."""
+OVERRUN_LOG_MAX = 100
 TEST_STALL_MAX_TICKS = 10_000
 TEST_STALL_MAX_MS = 20.0
 
@@ -149,6 +140,9 @@ class LoopReport:
     overruns_max_run: int
     commands: int
     rejected: int
+    overrun_runs: list[tuple[float, int, str, str]] = field(default_factory=list)
+    """Runs of ≥ 3 overruns in a row: (tick time [s] at the run's end, its length, the
+    supervisor's state and the homing phase then), the first :data:`OVERRUN_LOG_MAX`."""
 
 
 class LiveLoop:
@@ -216,6 +210,7 @@ class LiveLoop:
         self.job_wall_s: dict[str, float] = {}
         """Wall time of the last design and load job [s] (the engine's final report)."""
         self._status_tick = 0
+        self.overrun_runs: list[tuple[float, int, str, str]] = []
         self._fault_shown: object = None  # the FaultRecord whose detail the channel holds
         self._faults_shown = 0
         self.exit_reason = ""
@@ -447,6 +442,15 @@ class LiveLoop:
                     missed = (after - self._deadline_ns) // period
                     self._deadline_ns += missed * period
             else:
+                if overrun_run >= 3 and len(self.overrun_runs) < OVERRUN_LOG_MAX:
+                    self.overrun_runs.append(
+                        (
+                            self._phys_t_s,
+                            overrun_run,
+                            self.supervisor.state,
+                            self.homing_phase.value,
+                        )
+                    )
                 overrun_run = 0
                 self._overrun = False
             self._status_tick = tick
@@ -460,7 +464,13 @@ class LiveLoop:
         self.worker.close()
         self._publish_status(tick, (time.monotonic_ns() - self._t0_ns) * 1e-9)
         return LoopReport(
-            tick, stats.missed, stats.summary(), max_run, self.commands, self.rejected
+            tick,
+            stats.missed,
+            stats.summary(),
+            max_run,
+            self.commands,
+            self.rejected,
+            list(self.overrun_runs),
         )
 
     def _tick_time_s(self) -> float:

@@ -15,7 +15,7 @@ from sqlalchemy.orm import Session, sessionmaker
 
 from app.db.engine import make_engine, make_session_factory
 from app.db.models import Base, Patient, Scenario, TrainingSession
-from engine.live.channel import TELEMETRY_FIELDS
+from engine.codes import TELEMETRY_FIELDS
 
 T0_S = 100.0
 RUNNING = 3

@@ -5,7 +5,8 @@ from __future__ import annotations
 import numpy as np
 
 from app.services.loop_figures import jitter_figures
-from engine.live.channel import N_FIELDS, TELEMETRY_FIELDS, Channel
+from engine.codes import N_FIELDS, TELEMETRY_FIELDS
+from engine.live.channel import Channel
 
 LATE = TELEMETRY_FIELDS.index("lateness_us")
 EXEC = TELEMETRY_FIELDS.index("exec_us")

@@ -16,8 +16,8 @@ from sqlalchemy.orm import Session, sessionmaker
 from app.db.models import SessionEvent, TelemetryChunk, TrainingSession
 from app.services.recorder import SessionRecorder, mark_interrupted
 from app.telemetry_codec import decode_chunk
+from engine.codes import FAULT_CODES, STATE_CODES
 from engine.live.channel import Channel
-from engine.live.loop import FAULT_CODES, STATE_CODES
 from tests.app.telemetry_rows import T0_S, FakeRing, add_session, make_db, row
 
 READY, RUNNING, FAULT = STATE_CODES["ready"], STATE_CODES["running"], STATE_CODES["fault"]
@@ -308,7 +308,7 @@ def test_goal_reached_once_at_the_first_running_sample_inside_its_radius() -> No
 
     from app.services.telemetry_batch import SessionTrack
     from app.telemetry_codec import COLUMNS
-    from engine.live.loop import STATE_CODES
+    from engine.codes import STATE_CODES
 
     rows = np.zeros((6, len(COLUMNS)))
     rows[:, 0] = np.arange(6)  # seq

@@ -29,7 +29,7 @@ from app.db.engine import make_engine, make_session_factory
 from app.db.models import Patient, Scenario, TrainingSession
 from app.reports.load import load_reduced
 from app.reports.trends import patient_trends
-from engine.live.channel import TELEMETRY_FIELDS
+from engine.codes import TELEMETRY_FIELDS
 from tests.app.conftest import Login, MakeUser
 
 COL = {name: i for i, name in enumerate(("seq", *TELEMETRY_FIELDS))}

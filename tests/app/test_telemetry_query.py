@@ -26,7 +26,7 @@ from app.telemetry_query import (
     json_stream,
     read_telemetry,
 )
-from engine.live.channel import TELEMETRY_FIELDS
+from engine.codes import TELEMETRY_FIELDS
 from tests.app.telemetry_rows import FakeRing, add_session, make_db
 
 N = 2000

@@ -43,7 +43,7 @@ from app.services.viewer_scene import (
     top_down_camera,
 )
 from app.settings import Settings
-from engine.live.channel import TELEMETRY_FIELDS
+from engine.codes import TELEMETRY_FIELDS
 from engine.scenario import load_scenario
 from tests.app.conftest import clean_settings
 from tests.app.telemetry_rows import FakeRing

@@ -172,3 +172,25 @@ def test_bench_fidelity_one_row_per_combination(capsys: pytest.CaptureFixture[st
             "end_position_error_m",
             "realtime_factor",
         }
+
+
+def test_bench_fidelity_seeds_reports_the_worst_seed(capsys: pytest.CaptureFixture[str]) -> None:
+    argv = ["bench", "fidelity", "--scenario", "flat_corridor", "--duration", "2"]
+    argv += ["--mode", "admittance", "--controller", "lqr", "--json"]
+    rows = run_json(capsys, [*argv, "--seeds", "0-2"])
+    assert isinstance(rows, list) and len(rows) == 1
+    row = rows[0]
+    assert row["seeds"] == "0-2" and row["worst_seed"] in (0, 1, 2)
+    # The worst over seeds 0-2 includes seed 0, the --seed default: never below it.
+    assert row["worst_rms_speed_error_pct"] >= row["rms_speed_error_pct"]
+    # And it is the figure a plain run at that seed gives.
+    again = run_json(capsys, [*argv, "--seed", str(row["worst_seed"])])
+    assert isinstance(again, list)
+    assert again[0]["rms_speed_error_pct"] == row["worst_rms_speed_error_pct"]
+
+
+@pytest.mark.parametrize("bad", ["3", "5-2", "a-b", "0-100"])
+def test_bench_fidelity_refuses_a_bad_seed_range(bad: str) -> None:
+    with pytest.raises(SystemExit) as exc:
+        main(["bench", "fidelity", "--seeds", bad])
+    assert exc.value.code == 2

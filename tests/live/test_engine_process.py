@@ -18,7 +18,7 @@ from app.fault_bench import (
     wait_state,
 )
 from app.heartbeat_agent import AgentReason
-from engine.live.loop import STATE_CODES
+from engine.codes import STATE_CODES
 
 X = 2  # telemetry row index of x_m
 

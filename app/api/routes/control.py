@@ -15,7 +15,7 @@ from app.schemas.common import errors
 from app.schemas.session import ControlResult
 from app.security.auth import SESSION_COOKIE, resolve_principal, token_sha256
 from app.services.session_control import ControlError, SessionController
-from engine.live.loop import HAND_COMMAND_MAX_NM, HAND_COMMAND_MAX_S
+from engine.codes import HAND_COMMAND_MAX_NM, HAND_COMMAND_MAX_S
 
 router = APIRouter(prefix="/api", tags=["control"], responses=errors(401, 409, 503))
 ESTOP_GRACE_S = 12 * 3600.0

@@ -17,7 +17,8 @@ import pytest
 from app.engine_host import SessionSpec, build_session
 from app.simulation import sim_rig_config
 from drivers.sim import SimActuatorConfig, SimRigDriver
-from engine.live.channel import TELEMETRY_FIELDS, Channel
+from engine.codes import TELEMETRY_FIELDS
+from engine.live.channel import Channel
 from engine.live.loop import LiveLoop, make_supervisor
 from engine.platform import PlatformConfig, PlatformController
 
