@@ -447,7 +447,7 @@ class LiveLoop:
                         (
                             self._phys_t_s,
                             overrun_run,
-                            self.supervisor.state,
+                            str(self.supervisor.state),
                             self.homing_phase.value,
                         )
                     )

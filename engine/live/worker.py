@@ -6,11 +6,21 @@ finished, swaps its result in at that tick boundary. Nothing here touches the dr
 the loop thread writes to the rig.
 
 The worker is one thread of the engine process, so it shares the interpreter lock with the
-loop. Two things keep it from delaying ticks: it drops real-time scheduling (a thread
-created by a SCHED_FIFO thread inherits its policy) and runs on the cores the loop does
-not own, and the engine's switch interval (:data:`SWITCH_INTERVAL_S`) bounds how long the
-loop waits for the lock when it wakes while the worker holds it. numpy's and SciPy's
-linear algebra release the lock while they compute.
+loop. Three things keep it from delaying ticks:
+
+- it runs on the cores the loop does not own;
+- the engine's switch interval (:data:`SWITCH_INTERVAL_S`) bounds how long the loop waits
+  for the lock when it wakes while the worker holds it;
+- it runs at SCHED_FIFO :data:`WORKER_PRIORITY`, the lowest real-time priority: below the
+  loop, the board emulator and the heartbeat agent, above every ordinary process. Under
+  SCHED_OTHER a busy machine preempted it *while it held the lock*, and the loop, woken on
+  time, waited for a thread that was not running: 3 and 4 overruns in a row in the design
+  phase with one core kept busy (stress-ng --cpu 1), one short of `deadline_overrun`.
+  (Inheriting the loop's own priority, as a thread created by it would, would outrank the
+  emulator and the agent on their core.) Where real-time scheduling is refused it runs as
+  an ordinary thread.
+
+numpy's and SciPy's linear algebra release the lock while they compute.
 """
 
 from __future__ import annotations
@@ -27,6 +37,8 @@ from typing import Generic, TypeVar
 
 T = TypeVar("T")
 
+WORKER_PRIORITY = 1
+"""SCHED_FIFO priority of the worker thread (see the module's docstring)."""
 SWITCH_INTERVAL_S = 0.0002
 """The engine process's interpreter-lock switch interval while a job runs: the loop, woken
 at its deadline, waits at most about this long for the lock (Python's default, 5 ms, is
@@ -92,7 +104,7 @@ class OffTickWorker:
         self._thread.join(5.0)
 
     def _run(self) -> None:
-        self._leave_realtime()
+        self._schedule()
         while True:
             item = self._jobs.get()
             if item is None:
@@ -107,10 +119,13 @@ class OffTickWorker:
                 error = str(exc) or exc.__class__.__name__
             self._done.put(JobResult(job_id, value, error, time.perf_counter() - t0))
 
-    def _leave_realtime(self) -> None:
+    def _schedule(self) -> None:
         tid = threading.get_native_id()
-        with contextlib.suppress(OSError, AttributeError):
-            os.sched_setscheduler(tid, os.SCHED_OTHER, os.sched_param(0))
+        try:
+            os.sched_setscheduler(tid, os.SCHED_FIFO, os.sched_param(WORKER_PRIORITY))
+        except (OSError, AttributeError):
+            with contextlib.suppress(OSError, AttributeError):
+                os.sched_setscheduler(tid, os.SCHED_OTHER, os.sched_param(0))
         others = set(range(os.cpu_count() or 1)) - {self._loop_cpu}
         if self._loop_cpu is not None and others:
             with contextlib.suppress(OSError):
