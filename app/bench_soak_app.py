@@ -17,6 +17,7 @@ from __future__ import annotations
 
 import datetime as dt
 import multiprocessing as mp
+import queue
 import threading
 import time
 from collections.abc import Callable
@@ -26,7 +27,7 @@ from typing import Any
 import httpx
 
 from app.bench_api import BENCH_USER, _client_auths, _login, _ok
-from app.bench_api_client import LoadTarget, patient_body, run_load
+from app.bench_api_client import LatencySummary, LoadTarget, patient_body, run_load
 from app.bench_api_server import ServerUnderTest, bench_database
 from app.bench_soak import SoakSession
 from app.fault_bench import PUSH_NM, BoardProcess
@@ -38,23 +39,34 @@ EXPORT_EVERY_S = 60.0
 SCENARIO = "mixed_course"
 
 
-def _api_load(target: LoadTarget, auths: list[Any], seconds: float, out: Any) -> None:
-    result = run_load(target, auths, seconds)
-    out.put({"requests": len(result.samples), "errors": result.errors})
+def _api_load(target: LoadTarget, auths: list[Any], stop: Any, out: Any) -> None:
+    requests = errors = 0
+    latencies: list[float] = []
+    while not stop.is_set():  # 10 s rounds until the soak is over
+        result = run_load(target, auths, 10.0)
+        requests += len(result.samples)
+        errors += result.errors
+        latencies.extend(s.latency_s for s in result.samples)
+    out.put(
+        {
+            "api_requests": requests,
+            "api_errors": errors,
+            "api_latency_ms": LatencySummary.of(latencies).as_dict() if latencies else {},
+        }
+    )
 
 
-def _live_clients(ws_url: str, token: str, seconds: float, out: Any) -> None:
+def _live_clients(ws_url: str, token: str, stop: Any, out: Any) -> None:
     from websockets.sync.client import connect
 
     counts = [0] * LIVE_CLIENTS
     errors = [0]
 
     def client(i: int) -> None:
-        deadline = time.monotonic() + seconds
-        while time.monotonic() < deadline:
+        while not stop.is_set():
             try:
                 with connect(ws_url, additional_headers={"Authorization": f"Bearer {token}"}) as ws:
-                    while time.monotonic() < deadline:
+                    while not stop.is_set():
                         ws.recv(timeout=5.0)
                         counts[i] += 1
             except Exception:  # a dropped stream: count it, reconnect
@@ -66,20 +78,19 @@ def _live_clients(ws_url: str, token: str, seconds: float, out: Any) -> None:
         t.start()
     for t in threads:
         t.join()
-    out.put({"messages": sum(counts), "errors": errors[0]})
+    out.put({"live_messages": sum(counts), "live_reconnects": errors[0]})
 
 
-def _documents(base_url: str, token: str, seconds: float, latest: Any, out: Any) -> None:
+def _documents(base_url: str, token: str, stop: Any, latest: Any, out: Any) -> None:
     """Report builds and exports of the newest finished session (``latest``: its id, 0
     before the first); their wall times."""
     headers = {"Authorization": f"Bearer {token}"}
     reports: list[float] = []
     exports: list[float] = []
     errors = 0
-    deadline = time.monotonic() + seconds
     next_report = next_export = time.monotonic()
     with httpx.Client(base_url=base_url, headers=headers, timeout=120.0) as http:
-        while time.monotonic() < deadline:
+        while not stop.is_set():
             sid = latest.value
             now = time.monotonic()
             if sid and now >= next_report:
@@ -98,28 +109,28 @@ def _documents(base_url: str, token: str, seconds: float, latest: Any, out: Any)
                 else:
                     errors += 1
             time.sleep(0.5)
-    out.put({"reports_s": reports, "exports_s": exports, "errors": errors})
+    out.put({"report_builds_s": reports, "csv_exports_s": exports, "document_errors": errors})
 
 
 class ClinicLoad:
     """The three load processes; :meth:`stop` joins them and returns their figures."""
 
     def __init__(self, base_url: str, password: str, token: str, target: LoadTarget) -> None:
-        self.seconds = 0.0
         self._ctx = mp.get_context("spawn")
         self.latest = self._ctx.Value("i", 0)
+        self._stop = self._ctx.Event()
         self._out = self._ctx.Queue()
         self._procs: list[Any] = []
         self._args = (base_url, password, token, target)
 
-    def start(self, seconds: float) -> None:
+    def start(self) -> None:
         base_url, password, token, target = self._args
         auths = _client_auths(base_url, password, token, API_CLIENTS)
         ws_url = base_url.replace("http://", "ws://") + "/api/live"
         jobs: list[tuple[Callable[..., None], tuple[Any, ...]]] = [
-            (_api_load, (target, auths, seconds, self._out)),
-            (_live_clients, (ws_url, token, seconds, self._out)),
-            (_documents, (base_url, token, seconds, self.latest, self._out)),
+            (_api_load, (target, auths, self._stop, self._out)),
+            (_live_clients, (ws_url, token, self._stop, self._out)),
+            (_documents, (base_url, token, self._stop, self.latest, self._out)),
         ]
         for fn, args in jobs:
             p = self._ctx.Process(target=fn, args=args, daemon=True)
@@ -128,12 +139,16 @@ class ClinicLoad:
 
     def stop(self) -> dict[str, Any]:
         figures: dict[str, Any] = {}
+        self._stop.set()
+        for _ in self._procs:  # each sends its figures once its round is over
+            try:
+                figures.update(self._out.get(timeout=180.0))
+            except queue.Empty:
+                break
         for p in self._procs:
-            p.join(180.0)
+            p.join(10.0)
             if p.is_alive():
                 p.kill()
-        while not self._out.empty():
-            figures.update(self._out.get())
         return figures
 
 
@@ -160,9 +175,12 @@ def _one_session(
         return rec, sid
     deadline = t0 + seconds + 60.0
     t_run = None
+    seen: list[str] = []
     while time.monotonic() < deadline:
         engine = _health(probe)
         state = engine.get("state", "?")
+        if not seen or seen[-1] != state:
+            seen.append(state)
         if state == "running" and t_run is None:
             t_run = time.monotonic()
             rec.homing_s = round(t_run - t0, 3)
@@ -173,14 +191,22 @@ def _one_session(
             rec.result = f"fault in {phase}"
             rec.fault = str(engine.get("fault_detail") or engine.get("fault") or state)
             rec.context = {
-                "engine": {k: engine.get(k) for k in ("missed", "jitter_us", "t_s")},
+                "engine": {
+                    k: engine.get(k)
+                    for k in ("missed_deadlines", "jitter_max_us", "t_s", "heartbeat", "recent")
+                },
                 "since_session_start_s": round(time.monotonic() - t0, 3),
             }
             break
+        if t_run is not None and time.monotonic() - t_run >= seconds:
+            # The clinician stops it (a planned duration would count the homing too).
+            stop = http.post(f"/api/sessions/{sid}/stop", headers=headers)
+            if stop.status_code != 200:
+                rec.result, rec.fault = "error", f"stop: HTTP {stop.status_code}: {stop.text[:200]}"
+            break
         clinic = _ok(http.get(f"/api/sessions/{sid}"), "session")["state"]
         if clinic in ("completed", "aborted", "interrupted"):
-            if clinic != "completed":
-                rec.result, rec.fault = "error", f"the session ended {clinic}"
+            rec.result, rec.fault = "error", f"the session ended {clinic} ({seen})"
             break
         time.sleep(0.25)
     else:
@@ -202,6 +228,7 @@ def run_app_soak(
     records: list[SoakSession] = []
     started = time.monotonic()
     load_figures: dict[str, Any] = {}
+    loop_end: dict[str, Any] = {}
     try:
         with bench_database("wheelsim-soak-", BENCH_USER) as (data_dir, db_url, password):
             rig_args = ["--rig", rig] + (["--serial-port", board.path] if board else [])
@@ -230,7 +257,6 @@ def run_app_soak(
                         "scenario_id": scenario_id,
                         "scheduled_at": dt.datetime.now(dt.UTC).strftime("%Y-%m-%dT%H:%M:%SZ"),
                         "rider": "steady" if board is None else None,
-                        "planned_duration_s": float(seconds),
                     }
                     # The API clients read a session of their own (created, never run).
                     first = _ok(http.post("/api/sessions", json=body, headers=headers), "session")
@@ -240,7 +266,7 @@ def run_app_soak(
                         token,
                         LoadTarget(server.base_url, int(first["id"]), int(patient["id"])),
                     )
-                    load.start(sessions * (seconds + 20.0) + 30.0)
+                    load.start()
                     try:
                         for i in range(sessions):
                             rec, sid = _one_session(http, probe, headers, body, i, seconds, board)
@@ -252,6 +278,7 @@ def run_app_soak(
                             time.sleep(2.0)  # the rollers coast down before the next arm
                     finally:
                         load_figures = load.stop()
+                    loop_end = _health(probe)
             finally:
                 server.stop()
     finally:
@@ -266,7 +293,12 @@ def run_app_soak(
         "wall_s": round(time.monotonic() - started, 1),
         "spontaneous_faults": sum(1 for r in records if r.result.startswith("fault")),
         "bench_errors": sum(1 for r in records if r.result == "error"),
-        "loop": {},
+        "loop": {
+            "ticks": loop_end.get("tick"),
+            "missed": loop_end.get("missed_deadlines"),
+            "jitter_us": {"max": loop_end.get("jitter_max_us")},
+            "heartbeat": loop_end.get("heartbeat"),
+        },
         "driver": {},
         "web_load": load_figures,
         "per_session": [asdict(r) for r in records],

@@ -55,7 +55,7 @@ def run_bench_soak(args: argparse.Namespace) -> int:
                 ("wall time s", out["wall_s"]),
                 ("loop ticks / missed", f"{loop.get('ticks')} / {loop.get('missed')}"),
                 ("loop jitter p99 / max µs", f"{jitter.get('p99')} / {jitter.get('max')}"),
-                ("web requests (errors)", _web(out["web_load"])),
+                ("web load", _web(out["web_load"])),
             ],
         )
         for rec in out["per_session"]:
@@ -68,4 +68,9 @@ def run_bench_soak(args: argparse.Namespace) -> int:
 def _web(stats: dict[str, Any]) -> str:
     if not stats:
         return "—"
-    return f"{stats.get('requests', 0)} ({stats.get('errors', 0)})"
+    return (
+        f"{stats.get('api_requests', 0)} API ({stats.get('api_errors', 0)} errors), "
+        f"{stats.get('live_messages', 0)} live messages, "
+        f"{len(stats.get('report_builds_s', []))} reports, "
+        f"{len(stats.get('csv_exports_s', []))} exports"
+    )
