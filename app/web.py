@@ -34,6 +34,7 @@ from app.api.routes import (
     viewer_proxy,
 )
 from app.db.engine import make_engine, make_session_factory
+from app.security.body_limit import BodyLimitMiddleware
 from app.security.csrf import CSRFMiddleware
 from app.security.ratelimit import LoginRateLimiter
 from app.services.container import Services
@@ -186,6 +187,8 @@ def create_app(settings: Settings | None = None, services: Services | None = Non
     )
     app.state.services = services
     app.add_middleware(CSRFMiddleware)
+    # Added last, so it runs first: a body too large never reaches the CSRF check or a route.
+    app.add_middleware(BodyLimitMiddleware)
     for module in (
         auth,
         users,
