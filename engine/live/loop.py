@@ -277,6 +277,9 @@ class LiveLoop:
             return False, "hand: non-finite torque or duration"
         if abs(left) > HAND_COMMAND_MAX_NM or abs(right) > HAND_COMMAND_MAX_NM:
             return False, f"hand: torque beyond ±{HAND_COMMAND_MAX_NM:g} N·m"
+        state = self.supervisor.state
+        if state != "running":
+            return False, f"hand: keyboard pushes act only while a session runs (state is {state})"
         self._hand = (left, right)
         self._hand_until_s = t_s + min(max(hold, 0.0), HAND_COMMAND_MAX_S)
         return True, "ok"
@@ -620,7 +623,11 @@ class LiveLoop:
             left, right = rider.torque_nm(
                 t_s, c.x_m, c.y_m, c.heading_rad, speeds[0], speeds[1], c.sin_pitch
             )
-        if t_s < self._hand_until_s:
+        # A simulated hand never acts on a rig that is not rendering a session: in a fault
+        # the motors are off, and a held key spun the bare rollers to 55 m/s (issue 14).
+        if self.supervisor.state != "running":
+            self._hand_until_s = -1.0
+        elif t_s < self._hand_until_s:
             left += self._hand[0]
             right += self._hand[1]
         human.apply_hand_torque_nm(left, right)
