@@ -89,6 +89,24 @@ def build_session(spec: SessionSpec, rate_hz: float, rig: str = "sim") -> Any:
     return LoopSession(params=params, scenario=scenario, rider=rider)
 
 
+def _warm_up_sweep(session: Any, cfg: EngineConfig) -> Any:
+    """A calibration sweep of a simulated rig, stepped as fast as it goes (~0.2 s): what
+    the loop's warm-up design runs on before real time (LiveLoop.warm_up)."""
+    from app.simulation import sim_rig_config
+    from drivers import open_driver
+    from engine.calibration import CalibrationSweep
+
+    rig = open_driver("sim", config=sim_rig_config(session.params, cfg.session.seed))
+    sweep = CalibrationSweep(session.params.rig, cfg.rate_hz)
+    k = 0
+    while not sweep.done:
+        t_s = k / cfg.rate_hz
+        k += 1
+        rig.write(sweep.step(t_s, rig.read(t_s)))
+    rig.close()
+    return sweep.data()
+
+
 def _open_rig(cfg: EngineConfig, session: Any) -> Any:
     from app.simulation import sim_rig_config
     from drivers import open_driver
@@ -123,13 +141,18 @@ def load_session_file(path: str) -> SessionSpec:
 
 def engine_main(cfg: EngineConfig, shm_name: str, conn: Connection, parent_pid: int = 0) -> None:
     """Entry point of the loop process."""
-    from engine.live.loop import LiveLoop, make_supervisor
+    from engine.live.design_process import DesignProcess
+    from engine.live.loop import LiveLoop, make_supervisor, warm_up
     from engine.live.rtsched import enter_realtime, leave_realtime
 
     channel = Channel.attach(shm_name)
     driver = None
+    designer = None
     try:
         session = build_session(cfg.session, cfg.rate_hz, cfg.rig)
+        # Before the rig is opened: a serial board would sit unread meanwhile.
+        designer = DesignProcess(cfg.cpu)  # before real time: an ordinary process
+        warm_s = warm_up(session, _warm_up_sweep(session, cfg), designer)
         driver = _open_rig(cfg, session)
         actuators = len(driver.read(0.0).actuator_positions_m)
         supervisor = make_supervisor(session.params, 1.0 / cfg.rate_hz, actuators)
@@ -146,8 +169,10 @@ def engine_main(cfg: EngineConfig, shm_name: str, conn: Connection, parent_pid: 
             on_load=on_load,
             test_hooks=cfg.test_hooks,
             loop_cpu=cfg.cpu,
+            designer=designer,
         )
         loop.parent_pid = parent_pid
+        loop.job_wall_s["warm_up"] = warm_s
         # SIGTERM (EngineHandle.kill, systemd) ends the loop at the next tick through the
         # normal path: safe_stop below, final report to the parent. Only a flag is set here;
         # raising from a signal handler mid-tick could leave the driver half-written.
@@ -176,6 +201,8 @@ def engine_main(cfg: EngineConfig, shm_name: str, conn: Connection, parent_pid: 
         if driver is not None:
             driver.safe_stop()
             driver.close()
+        if designer is not None:
+            designer.close()
         channel.close()
         conn.close()
 

@@ -15,10 +15,15 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass
+from typing import TYPE_CHECKING
 
 import control
 import numpy as np
 from numpy.typing import NDArray
+
+if TYPE_CHECKING:  # annotations only: observer.py is compiled and imports this module
+    from engine.observer import RimModel
+    from engine.params import SimParams
 
 Array = NDArray[np.float64]
 
@@ -244,3 +249,32 @@ def design_force_observer(
         tuple(complex(p) for p in closed),
         float(gains[3]),
     )
+
+
+@dataclass(frozen=True)
+class RendererDesign:
+    """The haptic renderer's designed gains for one pair of rims (plain data: it crosses
+    from the design process; defined here, not in the compiled engine/haptics.py, whose
+    frozen dataclasses do not unpickle)."""
+
+    observer: ObserverGains
+    left: LqrGains | PidGains
+    right: LqrGains | PidGains
+
+
+def design_renderer(params: SimParams, rim_left: RimModel, rim_right: RimModel) -> RendererDesign:
+    """Design the force observer and both speed controllers (python-control; configure
+    time, ~5–10 ms, never in a tick)."""
+    ctl = params.control
+    dt = ctl.period_s
+    lag = params.rig.motor_lag_s
+    observer = design_force_observer(
+        0.5 * (rim_left.mass_kg + rim_right.mass_kg), dt, ctl.observer_bandwidth_hz
+    )
+
+    def controller(mass_kg: float) -> LqrGains | PidGains:
+        if ctl.controller == "pid":
+            return design_speed_pid(mass_kg, lag, dt, ctl.speed_bandwidth_hz)
+        return design_speed_lqr(mass_kg, lag, dt, ctl.speed_bandwidth_hz)
+
+    return RendererDesign(observer, controller(rim_left.mass_kg), controller(rim_right.mass_kg))

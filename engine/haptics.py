@@ -25,11 +25,7 @@ import math
 
 from drivers.base import RigCommand, RigSensors
 from engine.chair import ChairState, TerrainSampler, VirtualChair, body_rates
-from engine.control_design import (
-    design_force_observer,
-    design_speed_lqr,
-    design_speed_pid,
-)
+from engine.control_design import LqrGains, PidGains, RendererDesign, design_renderer
 from engine.observer import RimForceObserver, RimModel
 from engine.params import SimParams
 from engine.speed_control import LqrSpeedController, PidSpeedController, SpeedController
@@ -85,7 +81,11 @@ class HapticRenderer:
         terrain: TerrainSampler,
         rim_left: RimModel,
         rim_right: RimModel,
+        design: RendererDesign | None = None,
     ) -> None:
+        """``design``: the observer's and controllers' gains for these rims, designed
+        elsewhere (:func:`design_renderer`, the slow part: python-control); None designs
+        them here."""
         self.params = params
         ctl = params.control
         rig = params.rig
@@ -99,13 +99,13 @@ class HapticRenderer:
         self._lag_avg = _lag_average_factor(rig.motor_lag_s, dt)
         self._lag_decay = math.exp(-dt / rig.motor_lag_s) if rig.motor_lag_s > 0.0 else 0.0
         self.rims = (rim_left, rim_right)
-        self.observer_gains = design_force_observer(
-            0.5 * (rim_left.mass_kg + rim_right.mass_kg), dt, ctl.observer_bandwidth_hz
-        )
+        if design is None:
+            design = design_renderer(params, rim_left, rim_right)
+        self.observer_gains = design.observer
         self.obs_left = RimForceObserver(rim_left, self.observer_gains, dt)
         self.obs_right = RimForceObserver(rim_right, self.observer_gains, dt)
-        self.ctrl_left = self._make_controller(rim_left.mass_kg)
-        self.ctrl_right = self._make_controller(rim_right.mass_kg)
+        self.ctrl_left = self._make_controller(design.left)
+        self.ctrl_right = self._make_controller(design.right)
         self._push_threshold = ctl.paper_push_threshold_mps2
         self._half_b = 0.5 * params.chair.track_width_m
         self._track = params.chair.track_width_m
@@ -122,19 +122,11 @@ class HapticRenderer:
         self.pushing_left = False
         self.pushing_right = False
 
-    def _make_controller(self, mass_kg: float) -> SpeedController:
+    def _make_controller(self, gains: LqrGains | PidGains) -> SpeedController:
         ctl = self.params.control
-        lag = self.params.rig.motor_lag_s
-        if ctl.controller == "pid":
-            return PidSpeedController(
-                design_speed_pid(mass_kg, lag, ctl.period_s, ctl.speed_bandwidth_hz),
-                ctl.period_s,
-            )
-        return LqrSpeedController(
-            design_speed_lqr(mass_kg, lag, ctl.period_s, ctl.speed_bandwidth_hz),
-            ctl.period_s,
-            lag,
-        )
+        if isinstance(gains, PidGains):
+            return PidSpeedController(gains, ctl.period_s)
+        return LqrSpeedController(gains, ctl.period_s, self.params.rig.motor_lag_s)
 
     def gains_dict(self) -> dict[str, object]:
         ctrl = self.ctrl_left

@@ -49,9 +49,13 @@ _new_record = tuple.__new__
 PHASE_GAIN = 1.0 / 256.0
 """Share of each fresh sample's (caller's time − board time) that moves the usual phase
 between the caller's ticks and the board's samples: a mean over ~0.26 s at 1 kHz."""
-PHASE_RESET_S = 0.005
-"""A fresh sample whose phase is this far from the usual one (a stalled or restarted
-clock; the caller's time jumped) restarts the usual phase from it."""
+PHASE_RESET_S = 0.05
+"""A fresh sample whose phase is this far from the usual one (a restarted clock: the
+board rebooted, or the caller's time jumped) restarts the usual phase from it. It was
+5 ms, when the engine's tick clock fell behind real time by every stall; dated in real
+time now, the phase moves that far only when a sample arrives late, and restarting it then
+dated a late sample as of the tick: 3 ms of roller motion between two samples dated
+0.5 ms apart latched `encoder_jump` in a calibration sweep."""
 _BOARD_FAULT_NAMES = {
     code: (f"board_{name}" if name else "") for code, name in BOARD_FAULTS.items()
 }

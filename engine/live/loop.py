@@ -34,6 +34,7 @@ from engine.chair import ChairState
 from engine.codes import FAULT_CODES, HAND_COMMAND_MAX_NM, HAND_COMMAND_MAX_S, STATE_CODES
 from engine.haptics import HapticRenderer
 from engine.live.channel import Channel, EngineStatus
+from engine.live.design_process import DesignProcess
 from engine.live.rtsched import JitterStats, sleep_until_ns
 from engine.live.worker import JobResult, OffTickWorker
 from engine.params import SimParams
@@ -63,17 +64,40 @@ _HOLD = motor_command(0.0, 0.0)
 
 
 def _design(
-    session: LoopSession, data: SweepData, platform: PlatformController | None
+    session: LoopSession,
+    data: SweepData,
+    platform: PlatformController | None,
+    designer: DesignProcess | None = None,
 ) -> SessionDesign:
     """The design job (off the tick): fit the sweep, design the renderer's observers and
-    controllers on it, and build the platform's terrain targets."""
-    cal = fit_sweep(data, session.params.rig)
+    controllers on it, and build the platform's terrain targets. With ``designer`` the fit
+    and the gains come from the design process (no interpreter lock shared with the loop);
+    only building the renderer from them happens here."""
+    if designer is not None:
+        result = designer.request(session.params, data)
+        cal, gains = result.calibration, result.renderer
+    else:
+        cal, gains = fit_sweep(data, session.params.rig), None
     left, right = cal.rim_models()
-    renderer = HapticRenderer(session.params, session.scenario.terrain, left, right)
+    renderer = HapticRenderer(session.params, session.scenario.terrain, left, right, gains)
     targets = None
     if platform is not None:
         targets = TerrainTargets(session.scenario.terrain, platform.config.targets)
     return SessionDesign(cal.to_dict(), renderer, targets)
+
+
+def warm_up(session: LoopSession, data: SweepData, designer: DesignProcess | None) -> float:
+    """Run one design on ``data`` (a simulated rig's sweep) before real time and before the
+    rig is opened; returns its wall time [s].
+
+    The first design in a process pays for lazy imports and first calls (SciPy's and
+    python-control's modules, LAPACK set-up): in the design process, and for building the
+    renderer, here. Paid in the first arm's design phase instead, it held the interpreter
+    lock in long stretches and the loop overran 3–8 ticks in a row.
+    """
+    t0 = time.monotonic()
+    _design(session, data, None, designer)
+    return time.monotonic() - t0
 
 
 def make_supervisor(
@@ -159,6 +183,7 @@ class LiveLoop:
         test_hooks: bool = False,
         platform: PlatformController | None = None,
         loop_cpu: int | None = None,
+        designer: DesignProcess | None = None,
     ) -> None:
         self.driver = driver
         self.human: HandTorqueInput | None = driver if isinstance(driver, HandTorqueInput) else None
@@ -198,6 +223,8 @@ class LiveLoop:
         """The app's pid: when it dies (even by SIGKILL) the loop stops the motors and ends,
         rather than living on as an orphan that holds the rig and real-time priority."""
         self._orphan_t_s: float | None = None
+        self.designer = designer
+        """The design process (engine/live/design_process.py); None: design in the worker."""
         self.worker = OffTickWorker(loop_cpu)
         """Builds designs and sessions off the tick (started before real-time is entered)."""
         self._job = ""
@@ -340,7 +367,8 @@ class LiveLoop:
                 self.supervisor.end_sweep()
                 self.homing_phase = HomingPhase.DESIGN
                 session, data, platform = self.session, sweep.data(), self.platform
-                self.worker.submit(lambda: _design(session, data, platform))
+                designer = self.designer
+                self.worker.submit(lambda: _design(session, data, platform, designer))
                 self._job = "design"
             return command
         if phase is HomingPhase.PLATFORM and self.platform is not None:
@@ -416,16 +444,11 @@ class LiveLoop:
         while self.running:
             now = sleep_until_ns(self._deadline_ns)
             stats.record(now)
-            # The tick acts on its own slot of the tick clock, not on when the OS woke us:
-            # a late wake-up costs timing (counted below), never skews the tick's time.
-            # A rig on its own clock (a board) kept moving through slots skipped after a
-            # stall, so they count: counting only ticks run let the tick clock fall behind
-            # the board's by every stall, and a serial reading after a 6 ms stall showed
-            # 6 ms of motion in 1 ms of tick time (`encoder_jump` in the calibration
-            # sweep). The sim rig's plant stands still while this process does: there
-            # one tick is one period, and the renderer, which integrates by the period,
-            # never sees a jump no rig made.
-            self._phys_t_s = self._tick_time_s()
+            # The tick's time (see _tick_time_s): the sim rig's plant stands still while
+            # this process does, so there one tick is one period and a late wake-up costs
+            # timing (counted below) but never skews the physics; a rig on its own clock
+            # (a board) kept moving, so its ticks are dated when they run.
+            self._phys_t_s = self._tick_time_s(now)
             self._tick(self._phys_t_s, now)
             if self._stall_ticks:  # test hook (off unless test_hooks): an overrunning tick
                 self._stall_ticks -= 1
@@ -476,11 +499,19 @@ class LiveLoop:
             list(self.overrun_runs),
         )
 
-    def _tick_time_s(self) -> float:
-        """This tick's time [s] (see the comment in :meth:`run`)."""
+    def _tick_time_s(self, now_ns: int) -> float:
+        """This tick's time [s]: one period after the last on a rig in simulated time;
+        on a rig on its own clock, when the tick woke (``now_ns``).
+
+        A board's rollers keep turning while this process stalls. Counting ticks run let
+        the tick clock fall behind the board's by every stall; dating a late tick by its
+        slot did too, for that tick: after a 7 ms stall the driver saw a sample 7 ms newer
+        than the tick, restarted its usual phase (> 5 ms off) and dated the sample as of
+        the tick, and 7 ms of motion in 1 ms latched `encoder_jump` in the calibration
+        sweep. Dated when it runs, the phase between tick and board stays put."""
         if self._simulated_time:
             return self._phys_t_s + self.dt_s
-        return (self._deadline_ns - self._t0_ns) * 1e-9
+        return (now_ns - self._t0_ns) * 1e-9
 
     def _orphaned(self, t_s: float) -> bool:
         """True once the app is gone and it is time to leave (see ORPHAN_EXIT_S)."""

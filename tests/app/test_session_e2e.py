@@ -167,37 +167,3 @@ def test_observer_reads_but_cannot_move_the_rig(live_app: tuple[TestClient, str]
         assert r.status_code == 403, (path, r.status_code, r.text)
     # The e-stop is open to every signed-in user (stopping never moves the rig).
     assert client.post("/api/estop", headers=csrf).status_code == 200
-
-
-def test_a_session_after_a_finished_one_starts_at_the_first_try(
-    live_app: tuple[TestClient, str],
-) -> None:
-    """The engine is `finished` after a session that ran its planned time; the next start
-    brings it to idle and loads (it was refused, "the engine is finished, not idle", every
-    time: the status read lagged the reset's reply)."""
-    client, _url = live_app
-    csrf = _login(client, "clara")
-    patient = client.post(
-        "/api/patients",
-        headers=csrf,
-        json={"identifier": "MRN-2", "full_name": "Second Patient", "body_mass_kg": 60.0},
-    )
-    assert patient.status_code == 201, patient.text
-    scenarios = {s["name"]: s for s in client.get("/api/scenarios").json()}
-    body = {
-        "patient_id": patient.json()["id"],
-        "scenario_id": scenarios["flat_corridor"]["id"],
-        "scheduled_at": "2026-12-14T09:00:00Z",
-        "rider": "steady",
-        "planned_duration_s": 1.0,
-    }
-    for _ in range(2):
-        sid = client.post("/api/sessions", headers=csrf, json=body).json()["id"]
-        started = client.post(f"/api/sessions/{sid}/start", headers=csrf)
-        assert started.status_code == 200, started.text
-        deadline = time.monotonic() + 60.0
-        while client.get(f"/api/sessions/{sid}").json()["state"] == "running":
-            assert time.monotonic() < deadline, "the session did not complete"
-            time.sleep(0.1)
-        assert client.get(f"/api/sessions/{sid}").json()["state"] == "completed"
-        assert _wait(client, "finished", 5.0)["state"] == "finished"

@@ -145,14 +145,14 @@ def test_a_lost_driver_during_the_sweep_faults_within_five_ticks(harness: LoopHa
     assert ticks == 6
 
 
-def test_a_rig_on_its_own_clock_counts_the_slots_a_stall_skipped(harness: LoopHarness) -> None:
-    """The tick time is the slot's, skipped slots included, for a board on its own clock;
-    the sim rig (simulated time) advances one period per tick."""
+def test_a_rig_on_its_own_clock_dates_a_tick_when_it_runs(harness: LoopHarness) -> None:
+    """A late tick on a board's rig is dated when it woke, not by its slot; the sim rig
+    (simulated time) advances one period per tick whenever it wakes."""
     loop = harness.loop
     loop._t0_ns = 0
-    loop._deadline_ns = 7 * loop.period_ns  # the 7th slot, after a stall skipped five
     loop._phys_t_s = 0.001
+    late_wake_ns = 7_300_000  # the 2nd slot's tick, woken 5.3 ms late
     assert loop._simulated_time
-    assert loop._tick_time_s() == pytest.approx(0.002)
+    assert loop._tick_time_s(late_wake_ns) == pytest.approx(0.002)
     loop._simulated_time = False
-    assert loop._tick_time_s() == pytest.approx(0.007)
+    assert loop._tick_time_s(late_wake_ns) == pytest.approx(0.0073)
