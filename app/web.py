@@ -10,13 +10,16 @@ and exits. One uvicorn worker: the engine, the recorder and the rig are singular
 from __future__ import annotations
 
 import asyncio
+import json
 import logging
 from collections.abc import AsyncIterator
 from contextlib import asynccontextmanager
 from pathlib import Path
 
-from fastapi import FastAPI
-from fastapi.responses import RedirectResponse
+from fastapi import FastAPI, Request
+from fastapi.encoders import jsonable_encoder
+from fastapi.exceptions import RequestValidationError
+from fastapi.responses import JSONResponse, RedirectResponse
 from fastapi.staticfiles import StaticFiles
 
 from app.api.routes import (
@@ -37,6 +40,7 @@ from app.db.engine import make_engine, make_session_factory
 from app.security.body_limit import BodyLimitMiddleware
 from app.security.csrf import CSRFMiddleware
 from app.security.ratelimit import LoginRateLimiter
+from app.security.unicode_guard import UnicodeGuardMiddleware
 from app.services.container import Services
 from app.services.events import EventBus
 from app.services.scenarios import sync_builtins
@@ -167,6 +171,19 @@ async def _stop_runtime(services: Services) -> None:
         engine.dispose()
 
 
+class AsciiJSONResponse(JSONResponse):
+    """JSON with every non-ASCII character escaped: encodable whatever text it echoes."""
+
+    def render(self, content: object) -> bytes:
+        return json.dumps(content, ensure_ascii=True, allow_nan=False).encode("ascii")
+
+
+async def _validation_error(request: Request, exc: Exception) -> JSONResponse:
+    """FastAPI's 422 reply, rendered ASCII-safe: it echoes the input it refused."""
+    assert isinstance(exc, RequestValidationError)
+    return AsciiJSONResponse({"detail": jsonable_encoder(exc.errors())}, status_code=422)
+
+
 def create_app(settings: Settings | None = None, services: Services | None = None) -> FastAPI:
     settings = settings or Settings()
     services = services or build_services(settings)
@@ -187,6 +204,8 @@ def create_app(settings: Settings | None = None, services: Services | None = Non
     )
     app.state.services = services
     app.add_middleware(CSRFMiddleware)
+    app.add_middleware(UnicodeGuardMiddleware)
+    app.add_exception_handler(RequestValidationError, _validation_error)
     # Added last, so it runs first: a body too large never reaches the CSRF check or a route.
     app.add_middleware(BodyLimitMiddleware)
     for module in (
