@@ -41,6 +41,7 @@ from typing import Any
 
 from app.engine_host import EngineConfig, EngineError, EngineHandle, SessionSpec
 from drivers.serial.emulator import FAULTS as EMULATOR_FAULTS
+from drivers.serial.emulator import LISTEN_TCP
 from engine.codes import FAULT_CODES, STATE_CODES
 from engine.live.channel import Reply
 
@@ -136,7 +137,9 @@ class FaultRow:
 
 
 # ---------------------------------------------------------------------- the board process
-def _board_main(conn: Connection, seed: int, rt_priority: int, cpu: int | None) -> None:
+def _board_main(
+    conn: Connection, seed: int, rt_priority: int, cpu: int | None, url: str | None
+) -> None:
     """Entry point of the board process: the emulator thread plus a command server."""
     from drivers.serial.emulator import BoardEmulator
 
@@ -152,7 +155,7 @@ def _board_main(conn: Connection, seed: int, rt_priority: int, cpu: int | None) 
             os.sched_setscheduler(0, os.SCHED_FIFO, os.sched_param(rt_priority))
         except (PermissionError, OSError) as exc:
             notes.append(f"SCHED_FIFO not permitted: {exc}")
-    emu = BoardEmulator(seed=seed)
+    emu = BoardEmulator(url, seed=seed)
     emu.start()
     conn.send({"path": emu.path, "notes": notes})
     try:
@@ -206,13 +209,23 @@ def _board_op(emu: Any, op: str, args: tuple[Any, ...]) -> dict[str, Any]:
 
 
 class BoardProcess:
-    """The board emulator in its own process, driven over a pipe."""
+    """The board emulator in its own process, driven over a pipe.
 
-    def __init__(self, seed: int = 0, rt_priority: int = 70, cpu: int | None = 0) -> None:
+    ``url`` is the board side of the link: by default a loopback TCP port (``path`` is then
+    ``socket://127.0.0.1:PORT``), ``None`` for a pseudo-terminal (see
+    :class:`drivers.serial.emulator.BoardEmulator`)."""
+
+    def __init__(
+        self,
+        seed: int = 0,
+        rt_priority: int = 70,
+        cpu: int | None = 0,
+        url: str | None = LISTEN_TCP,
+    ) -> None:
         ctx = mp.get_context("spawn")
         self._conn, child = ctx.Pipe()
         self.process = ctx.Process(
-            target=_board_main, args=(child, seed, rt_priority, cpu), daemon=True
+            target=_board_main, args=(child, seed, rt_priority, cpu, url), daemon=True
         )
         self.path = ""
         self.notes: list[str] = []

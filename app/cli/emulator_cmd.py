@@ -1,7 +1,9 @@
 """``wheelsim emulator``: the I/O board in software, on a pseudo-terminal or a serial URL.
 
 With ``--pty`` (the default) it prints the path the host should open (one line, or JSON
-with ``--json``), then runs until Ctrl-C or SIGTERM; ``--fault`` starts it with a fault
+with ``--json``); ``--tcp`` listens on loopback instead and prints a ``socket://`` URL (a
+pty's bytes wait for an ordinary-priority kernel worker on a busy machine; a loopback
+socket's do not), then runs until Ctrl-C or SIGTERM; ``--fault`` starts it with a fault
 injected (see ``drivers.serial.FAULTS``).
 """
 
@@ -17,12 +19,18 @@ from typing import Any
 from app.cli.errors import UsageError
 from app.cli.output import print_json
 from drivers.serial import FAULTS, BoardEmulator
+from drivers.serial.emulator import LISTEN_TCP
 
 
 def add_parser(sub: Any) -> None:
     p = sub.add_parser("emulator", help="run the I/O board emulator on a pty or serial URL")
     where = p.add_mutually_exclusive_group()
     where.add_argument("--pty", action="store_true", help="open a new pseudo-terminal (default)")
+    where.add_argument(
+        "--tcp",
+        action="store_true",
+        help="listen on a free loopback TCP port; the host opens the socket:// path it prints",
+    )
     where.add_argument("--port", metavar="URL", help="a pyserial URL or device the board opens")
     p.add_argument("--fault", metavar="NAME", help=f"inject a fault: {', '.join(FAULTS)}")
     p.add_argument("--seed", type=int, default=0, help="seeds the plant noise and wire faults")
@@ -38,7 +46,10 @@ def run(args: argparse.Namespace) -> int:
         raise UsageError(f"--actuators must be 1..3, got {args.actuators}")
     try:
         emu = BoardEmulator(
-            args.port, actuator_count=args.actuators, seed=args.seed, fault=args.fault
+            LISTEN_TCP if args.tcp else args.port,
+            actuator_count=args.actuators,
+            seed=args.seed,
+            fault=args.fault,
         )
     except Exception as exc:  # the port does not open: the user's to fix
         raise UsageError(f"cannot open {args.port!r}: {exc}") from None

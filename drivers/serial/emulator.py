@@ -18,6 +18,7 @@ import contextlib
 import os
 import random
 import select
+import socket
 import threading
 import time
 import tty
@@ -54,6 +55,8 @@ ENCODER_JUMP_COUNTS = 20_000
 OVERREPORT_NM = 15.0
 """What ``torque_overreport`` makes the left drive report [N·m]: 1.5 × the host's default
 hard limit (safety.torque_hard_limit_nm, 10 N·m)."""
+LISTEN_TCP = "listen-tcp"
+"""``url`` that makes the board listen on a free loopback TCP port (see ``path``)."""
 _REPLAY_DEPTH = 16
 STALL_S = 0.005
 """A loop pass that wakes this much later than it asked [s] means this process was not
@@ -90,6 +93,69 @@ class _PtyTransport:
         for fd in (self._master, self._slave):
             with contextlib.suppress(OSError):
                 os.close(fd)
+
+
+class _TcpTransport:
+    """A TCP listener on loopback; the host opens :attr:`path` (``socket://127.0.0.1:PORT``).
+
+    A pty's bytes cross the kernel through the tty flip buffer, which a kernel worker
+    thread of ordinary priority moves: with both cores busy with ordinary work (CFS), that
+    worker waited up to 7 ms while board and host ran on time at SCHED_FIFO, and the
+    host's 5-tick driver heartbeat rightly stopped the session (20 s with stress-ng --cpu 2:
+    runs of 4–7 ticks without a STATE). A loopback TCP segment is delivered in the
+    sender's own context, so the link is as punctual as its two ends. A newer connection
+    replaces the current one, as re-opening a port would."""
+
+    def __init__(self, host: str = "127.0.0.1", port: int = 0) -> None:
+        self._listener = socket.create_server((host, port))
+        self._listener.setblocking(False)
+        self._conn: socket.socket | None = None
+        self.path = f"socket://{host}:{self._listener.getsockname()[1]}"
+
+    def _accept(self) -> None:
+        try:
+            conn, _ = self._listener.accept()
+        except (BlockingIOError, OSError):
+            return
+        conn.setblocking(False)
+        conn.setsockopt(socket.IPPROTO_TCP, socket.TCP_NODELAY, 1)
+        if self._conn is not None:
+            self._conn.close()
+        self._conn = conn
+
+    def read(self, wait_s: float) -> bytes:
+        watched = [self._listener] if self._conn is None else [self._conn, self._listener]
+        ready, _, _ = select.select(watched, [], [], max(wait_s, 0.0))
+        if self._listener in ready:
+            self._accept()
+            return b""
+        conn = self._conn
+        if conn is None or conn not in ready:
+            return b""
+        try:
+            data = conn.recv(4096)
+        except (BlockingIOError, InterruptedError):
+            return b""
+        except OSError:
+            data = b""
+        if not data:  # the host closed its end
+            conn.close()
+            self._conn = None
+        return data
+
+    def write(self, data: bytes) -> bool:
+        conn = self._conn
+        if conn is None:
+            return False
+        try:
+            return conn.send(data) == len(data)
+        except (BlockingIOError, OSError):
+            return False  # the host does not drain: drop, as a UART FIFO would
+
+    def close(self) -> None:
+        if self._conn is not None:
+            self._conn.close()
+        self._listener.close()
 
 
 class _UrlTransport:
@@ -130,7 +196,9 @@ class BoardEmulator:
     Parameters
     ----------
     url:
-        ``None`` for a new pseudo-terminal, else a pyserial URL the board side opens.
+        ``None`` for a new pseudo-terminal, :data:`LISTEN_TCP` to listen on a free loopback
+        TCP port (the host opens ``socket://…``; punctual on a busy machine, see
+        :class:`_TcpTransport`), else a pyserial URL the board side opens.
     fault:
         A fault from :data:`FAULTS` active from the start (see :meth:`inject_fault`).
     seed:
@@ -153,9 +221,13 @@ class BoardEmulator:
         config = sim_config if sim_config is not None else SimRigConfig(seed=seed)
         self.board = BoardModel(actuator_count, config, version=version, watchdog_s=watchdog_s)
         self.state_period_s = state_period_s
-        self._transport: _PtyTransport | _UrlTransport = (
-            _PtyTransport() if url is None else _UrlTransport(url, baudrate)
-        )
+        self._transport: _PtyTransport | _TcpTransport | _UrlTransport
+        if url is None:
+            self._transport = _PtyTransport()
+        elif url == LISTEN_TCP:
+            self._transport = _TcpTransport()
+        else:
+            self._transport = _UrlTransport(url, baudrate)
         self.path = self._transport.path
         self._decoder = FrameDecoder()
         self._rng = random.Random(seed)

@@ -12,6 +12,7 @@ import pytest
 from drivers import open_driver
 from drivers.base import RigDriver
 from drivers.serial import BoardEmulator
+from drivers.serial.emulator import LISTEN_TCP
 from drivers.sim import SimRigDriver
 from tests.drivers.contract import CHECKS, ContractBackend
 
@@ -74,13 +75,14 @@ class SerialBackend:
         return self.emulator.motor_torque_nm
 
 
-@pytest.fixture(params=["sim", "serial"])
+@pytest.fixture(params=["sim", "serial", "serial-tcp"])
 def backend(request: pytest.FixtureRequest) -> Iterator[ContractBackend]:
     threads_before = set(threading.enumerate())
     if request.param == "sim":
         yield SimBackend()
-    else:
-        with BoardEmulator(seed=1, watchdog_s=0.5) as emu:
+    else:  # the board on a pty, and listening on loopback TCP (socket://)
+        url = LISTEN_TCP if request.param == "serial-tcp" else None
+        with BoardEmulator(url, seed=1, watchdog_s=0.5) as emu:
             yield SerialBackend(emu)
     assert set(threading.enumerate()) <= threads_before, "a backend left a thread running"
 

@@ -23,7 +23,7 @@ from drivers.serial.board import (
     UPPER_SWITCH_M,
     BoardModel,
 )
-from drivers.serial.emulator import ENCODER_JUMP_COUNTS
+from drivers.serial.emulator import ENCODER_JUMP_COUNTS, LISTEN_TCP
 from drivers.serial.protocol import (
     EN_ACTUATORS,
     EN_MOTORS,
@@ -390,3 +390,20 @@ def test_emulator_command_refuses_an_unknown_fault() -> None:
     args = p.parse_args(["emulator", "--fault", "gremlins"])
     with pytest.raises(UsageError, match="unknown fault 'gremlins'"):
         args.func(args)
+
+
+def test_tcp_link_answers_each_command_and_a_new_host_replaces_the_old() -> None:
+    """The board listening on loopback TCP: the host opens the ``socket://`` path it
+    prints, gets one STATE per COMMAND, and a host that reconnects (a re-armed session)
+    is served while the old connection is dropped."""
+    with BoardEmulator(LISTEN_TCP, seed=2) as e:
+        assert e.path.startswith("socket://127.0.0.1:")
+        first = SerialRigDriver(e.path)
+        seqs = [s.seq for s in run(first, 0.2)]
+        assert len(set(seqs)) > 0.5 * len(seqs)  # fresh STATEs, not one repeated
+        first.close()
+        second = SerialRigDriver(e.path)  # the handshake succeeds again
+        after = run(second, 0.1)
+        assert after[-1].fault == ""
+        assert after[-1].seq != after[0].seq
+        second.close()
