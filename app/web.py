@@ -10,6 +10,7 @@ and exits. One uvicorn worker: the engine, the recorder and the rig are singular
 from __future__ import annotations
 
 import asyncio
+import contextlib
 import json
 import logging
 from collections.abc import AsyncIterator
@@ -190,7 +191,14 @@ def create_app(settings: Settings | None = None, services: Services | None = Non
 
     @asynccontextmanager
     async def lifespan(app: FastAPI) -> AsyncIterator[None]:
-        await _start_runtime(services)
+        try:
+            await _start_runtime(services)
+        except Exception as exc:
+            # `wheelsim serve` reports it in one line; what did start is stopped again.
+            services.extras["startup_error"] = exc
+            with contextlib.suppress(Exception):
+                await _stop_runtime(services)
+            raise
         try:
             yield
         finally:

@@ -15,13 +15,13 @@ from contextlib import contextmanager
 from pathlib import Path
 from typing import Any, TypeVar
 
-from alembic.util.exc import CommandError
 from pydantic import ValidationError
 from sqlalchemy import Engine
 from sqlalchemy.engine import make_url
-from sqlalchemy.exc import ArgumentError, SQLAlchemyError
+from sqlalchemy.exc import ArgumentError
 from sqlalchemy.orm import Session
 
+from app.cli.db_errors import database_errors, shown
 from app.cli.errors import UsageError
 from app.cli.output import print_json, print_table
 from app.db import migrate
@@ -73,10 +73,6 @@ def _url(args: argparse.Namespace) -> str:
     return url
 
 
-def _shown(url: str) -> str:
-    return make_url(url).render_as_string(hide_password=True)
-
-
 def _missing_sqlite_file(url: str) -> Path | None:
     """The SQLite file ``url`` names, if it does not exist (connecting would create it)."""
     parsed = make_url(url)
@@ -103,25 +99,8 @@ def open_session_factory(url: str) -> Iterator[Callable[[], Session]]:
         engine.dispose()
 
 
-@contextmanager
-def _database_errors(url: str) -> Iterator[None]:
-    try:
-        yield
-    except (CommandError, migrate.MigrationsMissing) as exc:
-        raise UsageError(str(exc)) from None
-    except ImportError as exc:
-        # SQLAlchemy imports the URL's driver (psycopg, …) on first use.
-        raise UsageError(f"database {_shown(url)}: driver not installed: {exc}") from None
-    except OSError as exc:
-        # make_engine creating the SQLite file's directory.
-        raise UsageError(f"database {_shown(url)}: {exc.strerror}: {exc.filename}") from None
-    except SQLAlchemyError as exc:
-        detail = str(getattr(exc, "orig", None) or exc).splitlines()[0]
-        raise UsageError(f"database {_shown(url)}: {detail}") from None
-
-
 def _with_engine(url: str, fn: Callable[[Engine], T]) -> T:
-    with _database_errors(url):
+    with database_errors(url):
         engine = make_engine(url)
         try:
             return fn(engine)
@@ -131,26 +110,26 @@ def _with_engine(url: str, fn: Callable[[Engine], T]) -> T:
 
 def run_upgrade(args: argparse.Namespace) -> int:
     url = _url(args)
-    with _database_errors(url):
+    with database_errors(url):
         head = migrate.head_revision()
     before = None if _missing_sqlite_file(url) else _with_engine(url, migrate.current_revision)
-    with _database_errors(url):
+    with database_errors(url):
         migrate.upgrade(url)
     if before == head:
-        print(f"database {_shown(url)} is already at head {head}")
+        print(f"database {shown(url)} is already at head {head}")
     else:
-        print(f"database {_shown(url)} upgraded from {before or 'empty'} to head {head}")
+        print(f"database {shown(url)} upgraded from {before or 'empty'} to head {head}")
     return 0
 
 
 def run_current(args: argparse.Namespace) -> int:
     url = _url(args)
-    with _database_errors(url):
+    with database_errors(url):
         head = migrate.head_revision()
     missing = _missing_sqlite_file(url)
     current = None if missing else _with_engine(url, migrate.current_revision)
     row = {
-        "database": _shown(url),
+        "database": shown(url),
         "exists": missing is None,
         "current": current,
         "head": head,
@@ -176,5 +155,5 @@ def run_check(args: argparse.Namespace) -> int:
         _with_engine(url, migrate.check_schema)
     except migrate.SchemaOutOfDate as exc:
         raise UsageError(str(exc)) from None
-    print(f"database {_shown(url)} is at head {migrate.head_revision()}")
+    print(f"database {shown(url)} is at head {migrate.head_revision()}")
     return 0

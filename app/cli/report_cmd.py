@@ -17,7 +17,8 @@ from collections.abc import Iterable
 from pathlib import Path
 from typing import Any
 
-from app.cli.db_cmd import _add_db_option, _database_errors, _url, open_session_factory
+from app.cli.db_cmd import _add_db_option, _url, open_session_factory
+from app.cli.db_errors import database_errors
 from app.cli.errors import UsageError
 from app.cli.output import print_json, print_table
 from engine.analysis import PushParams
@@ -82,7 +83,7 @@ def run(args: argparse.Namespace) -> int:
         raise UsageError("--telemetry needs --csv-dir")
     url = _url(args)
     written: list[tuple[str, int]] = []
-    with _database_errors(url), open_session_factory(url) as factory:
+    with database_errors(url), open_session_factory(url) as factory:
         try:
             report = build_session_report(factory, args.session_id, params)
         except LookupError:

@@ -16,6 +16,7 @@ from typing import Any
 
 from pydantic import ValidationError
 
+from app.cli.db_errors import database_errors, database_problem
 from app.cli.errors import UsageError
 
 
@@ -57,27 +58,53 @@ def settings_from(args: argparse.Namespace) -> Any:
         raise UsageError(f"{field}: {err['msg']}") from None
 
 
+class _ReportedStartupFailure(logging.Filter):
+    """Drops uvicorn's error records (a traceback) for a startup failure that ``serve``
+    reports itself in one line."""
+
+    def __init__(self, services: Any) -> None:
+        super().__init__()
+        self._services = services
+
+    def filter(self, record: logging.LogRecord) -> bool:
+        failure = self._services.extras.get("startup_error")
+        return record.levelno < logging.ERROR or startup_problem(self._services, failure) is None
+
+
+def startup_problem(services: Any, exc: BaseException | None) -> str | None:
+    """One line for a startup failure the user can fix (database, rig), else None."""
+    from app.engine_host import EngineError
+
+    if exc is None:
+        return None
+    if isinstance(exc, EngineError):
+        return f"the engine did not start: {exc}"
+    return database_problem(services.settings.database_url, exc)
+
+
 def run(args: argparse.Namespace) -> int:
     import uvicorn
 
     from app.db.engine import make_engine
-    from app.db.migrate import SchemaOutOfDate, upgrade
+    from app.db.migrate import upgrade
     from app.web import build_services, create_app
 
     settings = settings_from(args)
     if settings.rig == "serial" and not settings.serial_port:
         raise UsageError("--rig serial needs --serial-port URL")
-    if settings.demo:
-        upgrade(settings.database_url)
-    try:
+    password = ""
+    with database_errors(settings.database_url):
+        if settings.demo:
+            upgrade(settings.database_url)
         services = build_services(settings)
-    except SchemaOutOfDate as exc:
-        raise UsageError(str(exc)) from None
-    if settings.demo:
-        from app.services.demo import DEMO_USER, ensure_demo_clinician
+        if settings.demo:
+            from app.services.demo import ensure_demo_clinician
 
-        with services.session_factory() as db:
-            password = ensure_demo_clinician(db)
+            with services.session_factory() as db:
+                password = ensure_demo_clinician(db)
+    if settings.demo:
+        from app.services.demo import DEMO_USER
+
         url = f"http://{settings.host}:{settings.port}"
         sys.stdout.write(
             "\n"
@@ -97,5 +124,13 @@ def run(args: argparse.Namespace) -> int:
     from app.api.routes.viewer_proxy import RedactTickets
 
     logging.getLogger("uvicorn.access").addFilter(RedactTickets())
-    server.run()
+    logging.getLogger("uvicorn.error").addFilter(_ReportedStartupFailure(services))
+    try:
+        server.run()
+    except SystemExit:
+        # uvicorn exits 3 when the lifespan fails; a cause the user can fix is one line.
+        problem = startup_problem(services, services.extras.get("startup_error"))
+        if problem is None:
+            raise
+        raise UsageError(problem) from None
     return 0

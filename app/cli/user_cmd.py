@@ -21,7 +21,8 @@ from pydantic import ValidationError
 from sqlalchemy import func, select
 from sqlalchemy.orm import Session
 
-from app.cli.db_cmd import _add_db_option, _database_errors, _url, open_session_factory
+from app.cli.db_cmd import _add_db_option, _url, open_session_factory
+from app.cli.db_errors import database_errors
 from app.cli.errors import UsageError
 from app.cli.output import print_json, print_table
 from app.db.models import ROLES, User
@@ -97,7 +98,7 @@ def run_add(args: argparse.Namespace) -> int:
     url = _url(args)
     # Everything but the password is checked before anyone types one.
     _validated(args, "x" * MIN_PASSWORD_LENGTH)
-    with _database_errors(url), _open_session(url) as db:
+    with database_errors(url), _open_session(url) as db:
         clash = db.scalar(select(User.id).where(func.lower(User.username) == args.name.lower()))
         if clash is not None:
             raise UsageError(f"user name {args.name!r} is taken")
@@ -127,7 +128,7 @@ def run_add(args: argparse.Namespace) -> int:
 
 def run_list(args: argparse.Namespace) -> int:
     url = _url(args)
-    with _database_errors(url), _open_session(url) as db:
+    with database_errors(url), _open_session(url) as db:
         rows = [
             UserPublic.model_validate(u).model_dump(mode="json")
             for u in db.scalars(select(User).order_by(User.id))
