@@ -37,7 +37,9 @@ class Settings(BaseSettings):
     idle_logoff_s: float = Field(900.0, gt=0.0)
     """A login session unused this long is signed off (15 min, as clinical systems do)."""
     login_attempts_per_minute: int = Field(5, ge=1)
-    """Failed logins allowed per user name and per client address in any 60 s."""
+    """Failed logins per client and user name in any 60 s before that pair is blocked (for
+    60 s, then 120 s, … up to 15 min); 4× this per client address across names; past 10× this
+    per user name from everywhere, untrusted clients are slowed (app/security/ratelimit.py)."""
     secure_cookies: bool | None = None
     """Mark cookies Secure; ``None`` decides per request (HTTPS → Secure)."""
     recorder_flush_s: float = Field(0.25, gt=0.0, le=1.0)

@@ -31,6 +31,12 @@ def add_parser(sub: Any) -> None:
     p.add_argument("--data-dir", type=Path, help="default ~/.local/share/wheelsim")
     p.add_argument("--demo", action="store_true", help="Quick start: demo login and session")
     p.add_argument("--no-viewer", action="store_true", help="do not start the 3-D view")
+    p.add_argument(
+        "--forwarded-allow-ips",
+        metavar="IPS",
+        help="trust X-Forwarded-For/-Proto only from these proxy addresses (comma-separated);"
+        " by default no forwarded header is trusted",
+    )
     p.set_defaults(func=run)
 
 
@@ -82,6 +88,16 @@ def startup_problem(services: Any, exc: BaseException | None) -> str | None:
     return database_problem(services.settings.database_url, exc)
 
 
+def forwarded_options(allow_ips: str | None) -> dict[str, Any]:
+    """uvicorn's proxy-header options: off unless the operator names the proxy."""
+    if not allow_ips:
+        return {"proxy_headers": False, "forwarded_allow_ips": ""}
+    names = [ip.strip() for ip in allow_ips.split(",")]
+    if any(not ip for ip in names):
+        raise UsageError(f"--forwarded-allow-ips: empty address in {allow_ips!r}")
+    return {"proxy_headers": True, "forwarded_allow_ips": ",".join(names)}
+
+
 def run(args: argparse.Namespace) -> int:
     import uvicorn
 
@@ -118,7 +134,15 @@ def run(args: argparse.Namespace) -> int:
         sys.stdout.flush()
     app = create_app(settings, services)
     config = uvicorn.Config(
-        app, host=settings.host, port=settings.port, workers=1, log_level="info", lifespan="on"
+        app,
+        host=settings.host,
+        port=settings.port,
+        workers=1,
+        log_level="info",
+        lifespan="on",
+        # uvicorn trusts X-Forwarded-For from 127.0.0.1 by default: anything on the host
+        # could then pose as any client (to the login throttle and the audit log).
+        **forwarded_options(args.forwarded_allow_ips),
     )
     server = uvicorn.Server(config)
     from app.api.routes.viewer_proxy import RedactTickets

@@ -411,63 +411,118 @@ def test_login_refuses_what_a_cross_site_form_can_send(
     assert form.status_code == 415
 
 
-# -- rate limiting -----------------------------------------------------------------------
+# -- login throttling ----------------------------------------------------------------------
 
 
-def test_limiter_window_by_hand() -> None:
+def test_a_guessing_pair_is_blocked_with_backoff_by_hand() -> None:
     clock = ManualClock()
     limiter = LoginRateLimiter(3, clock=clock)
-    for t_s in (0.0, 10.0, 20.0):
+    for t_s in (0.0, 10.0):
         clock.t_s = 1000.0 + t_s
-        assert limiter.reserve("j.doe", "a") == 0.0
-    clock.t_s = 1030.0
-    assert limiter.reserve("j.doe", "a") == pytest.approx(30.0)  # the t=0 attempt frees at 60
-    assert limiter.reserve("J.DOE", "b") == pytest.approx(30.0)  # names are case-blind
-    clock.t_s = 1060.0
-    assert limiter.reserve("j.doe", "a") == 0.0
-    assert limiter.reserve("j.doe", "a") == pytest.approx(10.0)
+        assert limiter.reserve("j.doe", "a").wait_s == 0.0
+    clock.t_s = 1020.0
+    third = limiter.reserve("J.DOE", "a")  # names are case-blind: the third failure
+    assert third.wait_s == 0.0
+    assert third.events == (
+        (
+            "auth.login_throttled",
+            {"address": "a", "trusted_device": False, "blocked_s": 60.0, "strike": 1},
+        ),
+    )
+    clock.t_s = 1050.0
+    assert limiter.reserve("j.doe", "a").wait_s == pytest.approx(30.0)  # blocked to 1080
+    assert limiter.reserve("j.doe", "b").wait_s == 0.0  # the owner elsewhere is not
+    clock.t_s = 1080.0
+    for _ in range(3):  # the next streak of three blocks for twice as long
+        assert limiter.reserve("j.doe", "a").wait_s == 0.0
+    assert limiter.reserve("j.doe", "a").wait_s == pytest.approx(120.0)
+    clock.t_s = 1200.0
+    assert limiter.reserve("j.doe", "a").wait_s == 0.0
+    limiter.release("j.doe", "a")  # the right password: strikes forgotten
+    for _ in range(3):
+        limiter.reserve("j.doe", "a")
+    assert limiter.reserve("j.doe", "a").wait_s == pytest.approx(60.0)
 
 
-def test_limiter_success_forgives_only_itself() -> None:
+def test_an_address_spraying_names_is_refused() -> None:
     clock = ManualClock()
-    limiter = LoginRateLimiter(3, clock=clock)
-    assert limiter.reserve("mallory1", "a") == 0.0
-    assert limiter.reserve("mallory2", "a") == 0.0
-    assert limiter.reserve("j.doe", "a") == 0.0
-    limiter.release("j.doe", "a")  # j.doe's own login succeeded
-    assert limiter.reserve("mallory3", "a") == 0.0
-    assert limiter.reserve("mallory4", "a") > 0.0  # the two earlier failures still count
+    limiter = LoginRateLimiter(3, per_address=5, clock=clock)
+    for i in range(5):
+        assert limiter.reserve(f"guess{i}", "a").wait_s == 0.0
+    clock.t_s += 15.0
+    assert limiter.reserve("guess5", "a").wait_s == pytest.approx(45.0)
+    assert limiter.reserve("guess5", "b").wait_s == 0.0
+
+
+def test_a_name_under_attack_is_slowed_never_refused_and_its_device_is_not() -> None:
+    clock = ManualClock()
+    limiter = LoginRateLimiter(2, name_ceiling=6, slow_s=2.0, clock=clock)
+    limiter.reserve("j.doe", "home")
+    device = limiter.release("j.doe", "home")  # the owner signed in at home once
+    assert limiter.trusts(device, "J.Doe") and not limiter.trusts(device, "admin")
+    verdicts = [limiter.reserve("j.doe", f"10.0.0.{i}") for i in range(8)]  # 8 addresses
+    assert [v.wait_s for v in verdicts] == [0.0] * 8
+    assert [v.slow_s for v in verdicts] == [0.0] * 6 + [2.0, 2.0]  # past the ceiling of 6
+    assert [e[0] for v in verdicts for e in v.events] == ["auth.login_slowed"]
+    assert verdicts[6].events[0][1] == {"failures_in_window": 7, "slow_s": 2.0}
+    owner = limiter.reserve("j.doe", "10.0.0.99", device)
+    assert (owner.wait_s, owner.slow_s) == (0.0, 0.0)
+    assert limiter.release("j.doe", "10.0.0.99", device) == device  # kept, not rotated
 
 
 @pytest.fixture
 def clock(api_app: FastAPI) -> ManualClock:
     manual = ManualClock()
-    api_app.state.services.login_limiter = LoginRateLimiter(5, clock=manual)
+    limiter = LoginRateLimiter(5, name_ceiling=8, slow_s=0.01, clock=manual)
+    api_app.state.services.login_limiter = limiter
     return manual
 
 
-def test_failures_per_user_name_are_limited(
+def test_guesses_from_elsewhere_do_not_lock_the_owner_out(
     client: TestClient,
     make_client: Callable[..., TestClient],
     make_user: MakeUser,
+    db_factory: sessionmaker[Session],
+    clock: ManualClock,
+) -> None:
+    make_user("admin", "root", PASSWORD)
+    mallory = make_client(client=("10.0.0.66", 50000))
+    for _ in range(5):
+        assert _post_login(mallory, "root", "guess") == 401
+    reply = mallory.post("/api/auth/login", json={"username": "root", "password": PASSWORD})
+    assert reply.status_code == 429  # this pair is blocked, even with the right password
+    assert reply.headers["Retry-After"] == "60"
+    assert "try again" in reply.json()["detail"]
+    assert _post_login(client, "root") == 200  # the admin at their own desk is not
+    (entry,) = _audit(db_factory, "auth.login_throttled")
+    assert (entry.username, entry.client) == ("root", "10.0.0.66")
+    assert entry.detail == {
+        "address": "10.0.0.66",
+        "trusted_device": False,
+        "blocked_s": 60.0,
+        "strike": 1,
+    }
+    clock.t_s += 60.0
+    assert _post_login(mallory, "root", "guess") == 401  # the block has run out
+
+
+def test_a_distributed_attack_slows_new_browsers_only(
+    client: TestClient,
+    make_client: Callable[..., TestClient],
+    make_user: MakeUser,
+    db_factory: sessionmaker[Session],
     clock: ManualClock,
 ) -> None:
     make_user("clinician", "j.doe", PASSWORD)
-    for i in range(5):  # from five addresses: the name's own limit
-        other = make_client(client=(f"10.0.0.{i + 1}", 50000))
-        assert _post_login(other, "j.doe", "guess") == 401
-    reply = client.post("/api/auth/login", json={"username": "j.doe", "password": PASSWORD})
-    assert reply.status_code == 429  # even with the right password
-    assert reply.headers["Retry-After"] == "60"
-    assert "try again" in reply.json()["detail"]
-    clock.t_s += 30.0
-    assert (
-        client.post("/api/auth/login", json={"username": "j.doe", "password": PASSWORD}).headers[
-            "Retry-After"
-        ]
-        == "30"
-    )
-    clock.t_s += 30.0
+    assert _post_login(client, "j.doe") == 200
+    assert client.cookies.get("wheelsim_device")
+    for i in range(10):  # ten addresses, two guesses each: past the name's ceiling of 8
+        bot = make_client(client=(f"10.0.1.{i}", 50000))
+        assert [_post_login(bot, "j.doe", "guess") for _ in range(2)] == [401, 401]
+    (entry,) = _audit(db_factory, "auth.login_slowed")
+    assert entry.username == "j.doe" and entry.detail["failures_in_window"] == 9
+    newcomer = make_client(client=("10.0.2.1", 50000))
+    assert _post_login(newcomer, "j.doe") == 200  # slowed (0.01 s here), never refused
     assert _post_login(client, "j.doe") == 200
 
 
@@ -478,10 +533,12 @@ def test_failures_per_address_are_limited(
     clock: ManualClock,
 ) -> None:
     make_user("clinician", "j.doe", PASSWORD)
-    for i in range(4):
+    for i in range(19):
         assert _post_login(client, f"guess{i}", "x") == 401
-    assert _post_login(client, "j.doe") == 200  # does not forgive the four failures
-    assert _post_login(client, "guess4", "x") == 401
-    assert _post_login(client, "j.doe") == 429  # the address has used its five
+    assert _post_login(client, "j.doe") == 200  # does not forgive the 19 failures
+    assert _post_login(client, "guess19", "x") == 401
+    assert _post_login(client, "j.doe") == 200  # trusted now: the address limit is not its
+    stranger = make_client(cookies={"wheelsim_device": "forged"})
+    assert _post_login(stranger, "j.doe") == 429  # the address has used its 20
     elsewhere = make_client(client=("10.0.0.9", 50000))
     assert _post_login(elsewhere, "j.doe") == 200

@@ -3,15 +3,20 @@
 The login sets the ``wheelsim_session`` cookie (HttpOnly, SameSite=Strict, Path=/, Secure
 over HTTPS) and answers with the CSRF token the page must echo in ``X-CSRF-Token``. A wrong
 password and an unknown user get the same 401 after the same argon2 work. Failed logins are
-rate limited per user name and per client address (429 with ``Retry-After``). Every change
-(login, failed login, logout, token issued or revoked) is audited.
+throttled per client and user name with backoff and per client address (429 with
+``Retry-After``); a name under a distributed attack is slowed, never locked, and the browser
+that signed in before (the ``wheelsim_device`` cookie) is not slowed at all
+(``app/security/ratelimit.py``). Every change (login, failed login, throttling, logout, token
+issued or revoked) is audited.
 """
 
 from __future__ import annotations
 
+import asyncio
 from typing import Any
 
 from fastapi import APIRouter, Depends, HTTPException, Request, Response, status
+from fastapi.concurrency import run_in_threadpool
 from sqlalchemy import select
 
 from app.api.deps import DbDep, PrincipalDep, ServicesDep
@@ -36,7 +41,7 @@ from app.security.auth import (
 )
 from app.security.csrf import require_json
 from app.security.passwords import hash_password, needs_rehash, verify_or_dummy
-from app.security.ratelimit import LoginRateLimiter, retry_after_header
+from app.security.ratelimit import Admission, LoginRateLimiter, retry_after_header
 from app.services.audit import audit, client_of
 from app.services.container import Services
 
@@ -44,6 +49,9 @@ router = APIRouter(prefix="/api", tags=["auth"])
 
 INVALID_LOGIN = "invalid user name or password"
 NOT_SIGNED_IN = "not signed in (or signed off after inactivity)"
+DEVICE_COOKIE = "wheelsim_device"
+"""Set at each successful login: the browser the login throttle trusts for that name."""
+DEVICE_COOKIE_MAX_AGE_S = 365 * 24 * 3600
 
 
 def _detail(text: str) -> dict[str, Any]:
@@ -65,30 +73,21 @@ def _limiter(services: Services) -> LoginRateLimiter:
     return limiter
 
 
-@router.post(
-    "/auth/login",
-    dependencies=[Depends(require_json)],
-    responses={
-        **errors(400),
-        401: _detail(INVALID_LOGIN),
-        415: _detail("send the request body as JSON (Content-Type: application/json)"),
-        429: _detail("too many failed logins: try again in 42 s"),
-    },
-)
-def login(
-    body: LoginRequest, request: Request, response: Response, db: DbDep, services: ServicesDep
+def _audit_throttle(db: Any, username: str, admission: Admission, request: Request) -> None:
+    for action, detail in admission.events:
+        audit(db, None, action, "user", "", detail, request, username=username)
+    db.commit()
+
+
+def _check_password(
+    body: LoginRequest,
+    request: Request,
+    response: Response,
+    db: Any,
+    services: Services,
+    limiter: LoginRateLimiter,
 ) -> LoginReply:
-    """Sign in: sets the session cookie and returns the CSRF token."""
-    limiter = _limiter(services)
     address = client_of(request)
-    wait_s = limiter.reserve(body.username, address)
-    if wait_s > 0.0:
-        retry = retry_after_header(wait_s)
-        raise HTTPException(
-            status.HTTP_429_TOO_MANY_REQUESTS,
-            f"too many failed logins: try again in {retry} s",
-            headers={"Retry-After": retry},
-        )
     user = db.scalar(select(User).where(User.username == body.username))
     password_ok = verify_or_dummy(user.password_hash if user is not None else None, body.password)
     if user is None or not password_ok or not user.active:
@@ -109,7 +108,7 @@ def login(
         )
         db.commit()
         raise HTTPException(status.HTTP_401_UNAUTHORIZED, INVALID_LOGIN)
-    limiter.release(body.username, address)
+    device = limiter.release(body.username, address, request.cookies.get(DEVICE_COOKIE))
     if needs_rehash(user.password_hash):
         user.password_hash = hash_password(body.password)
     # A browser holds one session: the one its old cookie named (if any) ends here.
@@ -120,12 +119,51 @@ def login(
     session, token = create_login_session(db, user)
     audit(db, user, "auth.login", "login_session", session.id, request=request)
     db.commit()
-    response.set_cookie(SESSION_COOKIE, token, **_cookie_flags(request, services))
+    flags = _cookie_flags(request, services)
+    response.set_cookie(SESSION_COOKIE, token, **flags)
+    flags |= {"path": "/api/auth", "max_age": DEVICE_COOKIE_MAX_AGE_S}
+    response.set_cookie(DEVICE_COOKIE, device, **flags)
     return LoginReply(
         user=UserPublic.model_validate(user),
         csrf_token=session.csrf_token,
         idle_logoff_s=services.settings.idle_logoff_s,
     )
+
+
+@router.post(
+    "/auth/login",
+    dependencies=[Depends(require_json)],
+    responses={
+        **errors(400),
+        401: _detail(INVALID_LOGIN),
+        415: _detail("send the request body as JSON (Content-Type: application/json)"),
+        429: _detail("too many failed logins: try again in 42 s"),
+    },
+)
+async def login(
+    body: LoginRequest, request: Request, response: Response, db: DbDep, services: ServicesDep
+) -> LoginReply:
+    """Sign in: sets the session cookie and returns the CSRF token.
+
+    Failed logins are throttled per client and user name (with backoff) and per address;
+    a name under a distributed attack is slowed, not locked, for clients it does not trust
+    (docs/security.md)."""
+    limiter = _limiter(services)
+    device = request.cookies.get(DEVICE_COOKIE)
+    admission = limiter.reserve(body.username, client_of(request), device)
+    if admission.events:
+        await run_in_threadpool(_audit_throttle, db, body.username, admission, request)
+    if admission.wait_s > 0.0:
+        retry = retry_after_header(admission.wait_s)
+        raise HTTPException(
+            status.HTTP_429_TOO_MANY_REQUESTS,
+            f"too many failed logins: try again in {retry} s",
+            headers={"Retry-After": retry},
+        )
+    if admission.slow_s > 0.0:
+        await asyncio.sleep(admission.slow_s)  # holds no worker thread while it waits
+    # The argon2 check and the database work run on a worker thread, off the event loop.
+    return await run_in_threadpool(_check_password, body, request, response, db, services, limiter)
 
 
 @router.post("/auth/logout", status_code=status.HTTP_204_NO_CONTENT)
