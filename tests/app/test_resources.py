@@ -10,6 +10,7 @@ from typing import Any
 import pytest
 from fastapi import FastAPI
 from fastapi.testclient import TestClient
+from starlette.testclient import WebSocketDenialResponse
 from starlette.websockets import WebSocketDisconnect
 
 from tests.app.conftest import Login, MakeUser
@@ -217,6 +218,26 @@ def test_live_stream_closes_when_its_login_ends(
         assert app_client.post("/api/auth/logout", headers=staff).status_code == 204
         with pytest.raises(WebSocketDisconnect) as closed:
             while True:  # no engine here: nothing arrives until the re-check closes it
+                ws.receive_json()
+        assert closed.value.code == 4401
+
+
+def test_live_stream_refuses_another_origin_even_signed_in(
+    app_client: TestClient, staff: dict[str, str]
+) -> None:
+    evil = {"Origin": "http://evil.example"}
+    with (
+        pytest.raises(WebSocketDenialResponse) as denied,
+        app_client.websocket_connect("/api/live", headers=evil),
+    ):
+        pass
+    assert denied.value.status_code == 403
+    assert denied.value.json() == {"detail": "cross-origin WebSocket refused"}
+    own = {"Origin": "http://testserver"}  # the page's own origin: accepted
+    with app_client.websocket_connect("/api/live", headers=own) as ws:
+        assert app_client.post("/api/auth/logout", headers=staff).status_code == 204
+        with pytest.raises(WebSocketDisconnect) as closed:
+            while True:
                 ws.receive_json()
         assert closed.value.code == 4401
 

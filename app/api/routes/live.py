@@ -6,7 +6,8 @@ Messages are JSON objects: ``{"type": "state", "seq", "t_s", "x_m", …, "engine
 recorded, or null) and ``{"type": "event", …}``. A stream whose login ends (sign-out, idle
 logoff, a revoked token) is closed with 4401 within ``RECHECK_S``.
 Authentication as for HTTP (the login cookie, or ``Authorization: Bearer``); an unsigned
-connection is accepted and closed at once with code 4401 and no data.
+connection is accepted and closed at once with code 4401 and no data. A handshake from a
+page of another origin is refused (403) before the login is even read.
 """
 
 from __future__ import annotations
@@ -20,6 +21,7 @@ from fastapi import APIRouter, Request, WebSocket, WebSocketDisconnect
 
 from app.db.models import ApiToken, LoginSession
 from app.security.auth import Principal, resolve_principal
+from app.security.ws_origin import cross_origin, refuse
 from app.services.container import Services
 from app.services.engine_service import fault_name, state_name
 
@@ -41,6 +43,8 @@ def state_message(sample: dict[str, float]) -> dict[str, Any]:
 @router.websocket("/api/live")
 async def live(ws: WebSocket) -> None:
     services: Services = ws.app.state.services
+    if cross_origin(ws):
+        return await refuse(ws, 403, "cross-origin WebSocket refused")
     principal = await asyncio.to_thread(_resolve, services, ws)  # a DB read: off the loop
     await ws.accept()
     if principal is None:

@@ -35,7 +35,6 @@ import re
 import threading
 from collections.abc import Callable
 from typing import Annotated, Any, cast
-from urllib.parse import urlsplit
 
 import httpx
 from fastapi import APIRouter, HTTPException, Query, Request, WebSocket, status
@@ -52,6 +51,7 @@ from app.api.routes.live import RECHECK_S, still_signed_in
 from app.schemas.common import PathId
 from app.security.auth import Principal, resolve_principal
 from app.security.viewer_ticket import ViewerTickets
+from app.security.ws_origin import cross_origin, refuse
 from app.services.container import Services
 
 router = APIRouter()
@@ -189,32 +189,19 @@ async def viewer_http(request: Request, path: str) -> Response:
 
 
 # -- WebSocket ------------------------------------------------------------------------------
-async def _refuse(ws: WebSocket, status_code: int, detail: str) -> None:
-    """Refuse the handshake with an HTTP answer where the server can send one."""
-    if "websocket.http.response" in ws.scope.get("extensions", {}):
-        await ws.send_denial_response(JSONResponse({"detail": detail}, status_code))
-    else:
-        await ws.close(code=1008 if status_code < 500 else 1011, reason=detail)
-
-
-def _cross_origin(ws: WebSocket) -> bool:
-    origin = ws.headers.get("origin")
-    return origin is not None and urlsplit(origin).netloc != ws.headers.get("host")
-
-
 @router.websocket(PREFIX)
 @router.websocket(f"{PREFIX}/{{path:path}}")
 async def viewer_ws(ws: WebSocket) -> None:
     services: Services = ws.app.state.services
-    if _cross_origin(ws):
-        return await _refuse(ws, 403, "cross-origin WebSocket refused")
+    if cross_origin(ws):
+        return await refuse(ws, 403, "cross-origin WebSocket refused")
     ticket, _ = _split_ticket(str(ws.path_params.get("path", "")))
     principal = await run_in_threadpool(_principal, ws, services, ticket)
     if principal is None:
-        return await _refuse(ws, 401, "not signed in")
+        return await refuse(ws, 401, "not signed in")
     port = _upstream_port(services)
     if port is None:
-        return await _refuse(ws, 503, "the 3-D view is not running")
+        return await refuse(ws, 503, "the 3-D view is not running")
     offered = [Subprotocol(p) for p in ws.scope.get("subprotocols", [])]
     try:
         upstream = await connect(
@@ -225,7 +212,7 @@ async def viewer_ws(ws: WebSocket) -> None:
             open_timeout=UPSTREAM_TIMEOUT_S,
         )
     except (OSError, TimeoutError, InvalidHandshake) as exc:
-        return await _refuse(ws, 502, f"the 3-D view did not answer: {exc}")
+        return await refuse(ws, 502, f"the 3-D view did not answer: {exc}")
     async with upstream:
         await ws.accept(subprotocol=upstream.subprotocol)
         await _relay(ws, upstream, lambda: still_signed_in(services, principal))
