@@ -211,6 +211,28 @@ def test_every_change_is_audited(app_client: TestClient, staff: dict[str, str]) 
     assert ("clara", "patient.update", str(p["id"])) in actions
 
 
+def test_patient_search_wildcards_are_plain_characters(
+    app_client: TestClient, staff: dict[str, str]
+) -> None:
+    _patient(app_client, staff)  # MRN-7, Ada …
+    _patient(app_client, staff, identifier="MRN_8", full_name="Cy Hundred")
+    _patient(app_client, staff, identifier="MRN/9", full_name="Di 100% Sure")
+
+    def ids(q: str) -> list[str]:
+        reply = app_client.get("/api/patients", params={"q": q})
+        assert reply.status_code == 200, reply.text
+        return sorted(x["identifier"] for x in reply.json())
+
+    assert ids("%") == ["MRN/9"]  # not everyone
+    assert ids("_") == ["MRN_8"]
+    assert ids("mrn_") == ["MRN_8"]  # the underscore is not "any one character"
+    assert ids("mrn") == ["MRN-7", "MRN/9", "MRN_8"]
+    assert ids("/") == ["MRN/9"]  # the escape character is itself too
+    assert ids("0%") == ["MRN/9"]
+    bad = app_client.get("/api/patients", params={"q": "a\x00"})
+    assert bad.status_code == 422 and "control characters" in bad.json()["detail"]
+
+
 def test_live_stream_closes_when_its_login_ends(
     app_client: TestClient, staff: dict[str, str]
 ) -> None:

@@ -49,9 +49,18 @@ def list_patients(
 ) -> list[Patient]:
     stmt = select(Patient).order_by(Patient.full_name, Patient.id)
     if q:
-        like = f"%{q.lower()}%"
+        if any(ord(ch) < 0x20 or ord(ch) == 0x7F for ch in q):
+            # SQLite ends a LIKE pattern at NUL (matching everyone); PostgreSQL refuses it.
+            raise HTTPException(
+                status.HTTP_422_UNPROCESSABLE_CONTENT, "q: control characters are not allowed"
+            )
+        text = q.lower()
+        # autoescape: % and _ in the query are the characters themselves, not wildcards.
         stmt = stmt.where(
-            or_(func.lower(Patient.full_name).like(like), func.lower(Patient.identifier).like(like))
+            or_(
+                func.lower(Patient.full_name).contains(text, autoescape=True),
+                func.lower(Patient.identifier).contains(text, autoescape=True),
+            )
         )
     return list(db.scalars(stmt.limit(limit).offset(offset)))
 
