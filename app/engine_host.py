@@ -13,7 +13,6 @@ interrupted.
 from __future__ import annotations
 
 import contextlib
-import json
 import multiprocessing as mp
 import os
 import signal
@@ -26,6 +25,7 @@ from pathlib import Path
 from typing import Any
 
 from app.heartbeat_agent import HUNG_TIMEOUT_S, start_agent
+from engine.json_input import read_json_file
 from engine.live.channel import Channel, EngineStatus, Reply
 
 
@@ -122,7 +122,7 @@ def _open_rig(cfg: EngineConfig, session: Any) -> Any:
 
 def load_session_file(path: str) -> SessionSpec:
     """A session file from the app: a JSON object with only SessionSpec's keys."""
-    doc = json.loads(Path(path).read_text())
+    doc = read_json_file(Path(path), ValueError, where="session file")
     known = {"scenario", "rider", "overrides", "seed"}
     if not isinstance(doc, dict):
         raise ValueError("session file: a JSON object is expected")

@@ -11,6 +11,7 @@ from __future__ import annotations
 
 import dataclasses
 import math
+import re
 from collections.abc import Mapping
 from dataclasses import dataclass, field
 from typing import Any, Literal, TypeVar
@@ -180,13 +181,26 @@ class SimParams:
 T = TypeVar("T")
 
 
+_DECIMAL = re.compile(r"[+-]?(?:[0-9]+(?:\.[0-9]*)?|\.[0-9]+)(?:[eE][+-]?[0-9]+)?")
+
+
+def parse_decimal(raw: str) -> float | None:
+    """``raw`` as a plain decimal number (ASCII digits, optional sign, point and exponent),
+    else None. ``float`` alone also takes ``٨٠``, ``8_0``, ``inf`` and ``nan``."""
+    text = raw.strip()
+    if not _DECIMAL.fullmatch(text):
+        return None
+    value = float(text)
+    return value if math.isfinite(value) else None
+
+
 def _coerce(current: object, raw: str, name: str) -> object:
     if isinstance(current, str):
         return raw
-    try:
-        return float(raw)
-    except ValueError:
-        raise ParamError(f"{name} must be a number, got {raw!r}") from None
+    value = parse_decimal(raw)
+    if value is None:
+        raise ParamError(f"{name} must be a plain decimal number, got {raw!r}")
+    return value
 
 
 def with_overrides(params: SimParams, overrides: dict[str, str]) -> SimParams:

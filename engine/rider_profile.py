@@ -14,11 +14,11 @@ meaningful, and every error a user can cause is one line naming the field
 from __future__ import annotations
 
 import dataclasses
-import json
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any, Literal
 
+from engine.json_input import read_json_file
 from engine.params import check_number
 from engine.params import ranged as _p
 
@@ -189,16 +189,9 @@ def load_rider(name_or_path: str | Path) -> RiderProfile:
         if not path.is_file():
             names = ", ".join(builtin_rider_names())
             raise RiderError(f"unknown rider {text_ref!r}; built-in riders: {names}")
-    try:
-        text = path.read_text(encoding="utf-8")
-    except OSError as exc:
-        raise RiderError(f"cannot read rider file {str(path)!r}: {exc.strerror}") from None
-    try:
-        doc = json.loads(text)
-    except json.JSONDecodeError as exc:
-        raise RiderError(
-            f"{path.name}: invalid JSON at line {exc.lineno}, column {exc.colno}: {exc.msg}"
-        ) from None
+    if not path.is_file():
+        raise RiderError(f"cannot read rider file {str(path)!r}: no such file")
+    doc = read_json_file(path, RiderError, where=path.name)
     if isinstance(doc, dict) and "name" not in doc:
         doc = {"name": path.stem, **doc}
     return profile_from_dict(doc, path.name)

@@ -27,6 +27,7 @@ import numpy.typing as npt
 from scipy.ndimage import map_coordinates
 from scipy.spatial import cKDTree
 
+from engine.json_input import read_json_file
 from engine.scenario_parse import (
     BUILTIN_SURFACES,
     Goal,
@@ -311,18 +312,7 @@ def parse_scenario(doc: Any, name: str) -> Scenario:
 
 
 def _read_json(path: Path) -> Any:
-    try:
-        text = path.read_text(encoding="utf-8")
-    except OSError as exc:
-        raise ScenarioError(f"{path}: cannot read: {exc.strerror or exc}") from None
-    except UnicodeDecodeError:
-        raise ScenarioError(f"{path}: not UTF-8 text") from None
-    try:
-        return json.loads(text)
-    except json.JSONDecodeError as exc:
-        raise ScenarioError(
-            f"{path}: invalid JSON at line {exc.lineno}, column {exc.colno}: {exc.msg}"
-        ) from None
+    return read_json_file(path, ScenarioError)
 
 
 def builtin_scenario_names() -> list[str]:

@@ -20,6 +20,7 @@ import sys
 from typing import Any
 
 from app.cli.errors import UsageError
+from app.cli.numbers import decimal_float, decimal_int
 from app.cli.output import print_json, print_table, progress_bar
 from app.cli.simulate_cmd import check_duration
 from app.simulation import simulate
@@ -36,26 +37,28 @@ def add_parser(sub: Any) -> None:
     p = sub.add_parser("bench", help="benchmarks (fidelity, sim, api, …)")
     bsub = p.add_subparsers(dest="bench", required=True)
     f = bsub.add_parser("fidelity", help="rendering fidelity per scenario, mode and controller")
-    f.add_argument("--duration", type=float, default=30.0, metavar="S", help="per run (30 s)")
-    f.add_argument("--seed", type=int, default=0)
+    f.add_argument(
+        "--duration", type=decimal_float, default=30.0, metavar="S", help="per run (30 s)"
+    )
+    f.add_argument("--seed", type=decimal_int, default=0)
     f.add_argument(
         "--seeds",
         type=_seed_range,
         metavar="A-B",
         help="also run seeds A to B and report the worst beside --seed's figure",
     )
-    f.add_argument("--rate", type=float, default=1000.0, metavar="HZ")
+    f.add_argument("--rate", type=decimal_float, default=1000.0, metavar="HZ")
     f.add_argument("--scenario", action="append", help="only these (repeatable)")
     f.add_argument("--mode", action="append", choices=MODES, help="only these modes")
     f.add_argument("--controller", action="append", choices=CONTROLLERS)
     f.add_argument("--json", action="store_true")
     f.set_defaults(func=run_fidelity)
     s = bsub.add_parser("sim", help="headless speed: real-time factor of the rendered loop")
-    s.add_argument("--minutes", type=float, default=10.0)
-    s.add_argument("--repeat", type=int, default=3)
+    s.add_argument("--minutes", type=decimal_float, default=10.0)
+    s.add_argument("--repeat", type=decimal_int, default=3)
     s.add_argument("--scenario", default="mixed_course")
-    s.add_argument("--rate", type=float, default=1000.0, metavar="HZ")
-    s.add_argument("--seed", type=int, default=0, help="first seed (run i uses seed + i)")
+    s.add_argument("--rate", type=decimal_float, default=1000.0, metavar="HZ")
+    s.add_argument("--seed", type=decimal_int, default=0, help="first seed (run i uses seed + i)")
     s.add_argument(
         "--compare-interpreted",
         action="store_true",
@@ -64,8 +67,10 @@ def add_parser(sub: Any) -> None:
     s.add_argument("--json", action="store_true")
     s.set_defaults(func=run_sim)
     a = bsub.add_parser("api", help="API latency under concurrent clients, and the loop's jitter")
-    a.add_argument("--clients", type=int, default=50)
-    a.add_argument("--seconds", type=float, default=20.0, metavar="S", help="per phase (20 s)")
+    a.add_argument("--clients", type=decimal_int, default=50)
+    a.add_argument(
+        "--seconds", type=decimal_float, default=20.0, metavar="S", help="per phase (20 s)"
+    )
     a.add_argument("--json", action="store_true")
     a.set_defaults(func=run_api)
     from app.cli import engine_cmd, faults_cmd, soak_cmd
@@ -74,34 +79,42 @@ def add_parser(sub: Any) -> None:
     faults_cmd.add_bench_parser(bsub)
     soak_cmd.add_bench_parser(bsub)
     pl = bsub.add_parser("platform", help="motion platform: tracking error and limits per scenario")
-    pl.add_argument("--duration", type=float, default=60.0, metavar="S", help="per scenario (60)")
-    pl.add_argument("--seed", type=int, default=0)
-    pl.add_argument("--rate", type=float, default=1000.0, metavar="HZ")
+    pl.add_argument(
+        "--duration", type=decimal_float, default=60.0, metavar="S", help="per scenario (60)"
+    )
+    pl.add_argument("--seed", type=decimal_int, default=0)
+    pl.add_argument("--rate", type=decimal_float, default=1000.0, metavar="HZ")
     pl.add_argument("--tracker", choices=CONTROLLERS, default="lqr", help="tilt tracker (lqr)")
     pl.add_argument("--scenario", action="append", help="only these (no over-limit row)")
     pl.add_argument("--json", action="store_true")
     pl.set_defaults(func=run_platform)
     t = bsub.add_parser("telemetry", help="recording: bytes per sample, insert rate, CSV export")
-    t.add_argument("--minutes", type=float, default=10.0, help="session length recorded (10)")
-    t.add_argument("--repeat", type=int, default=3, help="CSV export runs, median (3)")
+    t.add_argument(
+        "--minutes", type=decimal_float, default=10.0, help="session length recorded (10)"
+    )
+    t.add_argument("--repeat", type=decimal_int, default=3, help="CSV export runs, median (3)")
     t.add_argument("--json", action="store_true")
     t.set_defaults(func=run_telemetry)
     r = bsub.add_parser("report", help="wall time to build a session's report (PDF, tables)")
-    r.add_argument("--minutes", type=float, default=60.0, help="session length (60)")
-    r.add_argument("--repeat", type=int, default=3, help="builds, median (3)")
+    r.add_argument("--minutes", type=decimal_float, default=60.0, help="session length (60)")
+    r.add_argument("--repeat", type=decimal_int, default=3, help="builds, median (3)")
     r.add_argument("--json", action="store_true")
     r.set_defaults(func=run_report)
     v = bsub.add_parser("viewer", help="3-D view: update rate per browser, loop jitter")
-    v.add_argument("--clients", type=int, default=10, help="browsers through /viewer (10)")
-    v.add_argument("--seconds", type=float, default=15.0, metavar="S", help="per phase (15)")
+    v.add_argument("--clients", type=decimal_int, default=10, help="browsers through /viewer (10)")
+    v.add_argument(
+        "--seconds", type=decimal_float, default=15.0, metavar="S", help="per phase (15)"
+    )
     v.add_argument("--json", action="store_true")
     v.set_defaults(func=run_viewer)
     d = bsub.add_parser("dashboard", help="live page: plot frames per second in headless Chromium")
-    d.add_argument("--history-s", type=float, default=3600.0, metavar="S", help="history (3600)")
-    d.add_argument("--seconds", type=float, default=10.0, metavar="S", help="per row (10)")
-    d.add_argument("--window", type=int, default=3600, choices=(30, 120, 600, 3600))
     d.add_argument(
-        "--busy", type=int, default=0, metavar="N", help="processes spinning throughout (0)"
+        "--history-s", type=decimal_float, default=3600.0, metavar="S", help="history (3600)"
+    )
+    d.add_argument("--seconds", type=decimal_float, default=10.0, metavar="S", help="per row (10)")
+    d.add_argument("--window", type=decimal_int, default=3600, choices=(30, 120, 600, 3600))
+    d.add_argument(
+        "--busy", type=decimal_int, default=0, metavar="N", help="processes spinning throughout (0)"
     )
     d.add_argument("--json", action="store_true")
     d.set_defaults(func=run_dashboard)

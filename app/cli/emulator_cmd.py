@@ -17,6 +17,7 @@ import threading
 from typing import Any
 
 from app.cli.errors import UsageError
+from app.cli.numbers import decimal_int
 from app.cli.output import print_json
 from drivers.serial import FAULTS, BoardEmulator
 from drivers.serial.emulator import LISTEN_TCP
@@ -33,8 +34,10 @@ def add_parser(sub: Any) -> None:
     )
     where.add_argument("--port", metavar="URL", help="a pyserial URL or device the board opens")
     p.add_argument("--fault", metavar="NAME", help=f"inject a fault: {', '.join(FAULTS)}")
-    p.add_argument("--seed", type=int, default=0, help="seeds the plant noise and wire faults")
-    p.add_argument("--actuators", type=int, default=2, help="platform actuators (1-3)")
+    p.add_argument(
+        "--seed", type=decimal_int, default=0, help="seeds the plant noise and wire faults"
+    )
+    p.add_argument("--actuators", type=decimal_int, default=2, help="platform actuators (1-3)")
     p.add_argument("--json", action="store_true")
     p.set_defaults(func=run)
 

@@ -16,6 +16,7 @@ import time
 from typing import Any
 
 from app.cli.errors import UsageError
+from app.cli.numbers import decimal_float
 from app.cli.output import print_json, print_table
 from app.engine_host import EngineConfig, EngineError, EngineHandle, SessionSpec
 from engine.codes import STATE_CODES
@@ -27,18 +28,20 @@ def add_parser(sub: Any) -> None:
     p = sub.add_parser("engine", help="run the real-time engine loop standalone")
     p.add_argument("--rig", choices=["sim", "serial"], default="sim")
     p.add_argument("--port", metavar="URL", help="serial port or pyserial URL (serial rig)")
-    p.add_argument("--rate", type=float, default=1000.0, metavar="HZ")
+    p.add_argument("--rate", type=decimal_float, default=1000.0, metavar="HZ")
     p.add_argument("--scenario", default="mixed_course")
     p.add_argument("--rider", default="steady", help="virtual rider (sim rig); 'none' for none")
-    p.add_argument("--seconds", type=float, help="stop after this long (default: until Ctrl-C)")
+    p.add_argument(
+        "--seconds", type=decimal_float, help="stop after this long (default: until Ctrl-C)"
+    )
     p.add_argument("--start", action="store_true", help="arm and start the session at once")
     p.set_defaults(func=run_engine)
 
 
 def add_bench_parser(bsub: Any) -> None:
     b = bsub.add_parser("loop", help="loop timing: jitter percentiles and missed deadlines")
-    b.add_argument("--seconds", type=float, default=20.0)
-    b.add_argument("--rate", type=float, default=1000.0, metavar="HZ")
+    b.add_argument("--seconds", type=decimal_float, default=20.0)
+    b.add_argument("--rate", type=decimal_float, default=1000.0, metavar="HZ")
     b.add_argument("--load", choices=["none", "web"], default="none")
     b.add_argument("--no-baseline", action="store_true", help="skip the empty-tick baseline run")
     b.add_argument("--json", action="store_true")

@@ -12,6 +12,7 @@ import sys
 from typing import Any
 
 from app.cli.errors import UsageError
+from app.cli.numbers import decimal_int
 from app.cli.output import print_json, print_table
 from app.fault_bench import FAULTS, fmt_ms, run_bench
 
@@ -19,7 +20,7 @@ from app.fault_bench import FAULTS, fmt_ms, run_bench
 def add_bench_parser(bsub: Any) -> None:
     b = bsub.add_parser("faults", help="fault injection: detection and safe-state times")
     b.add_argument("--fault", action="append", metavar="NAME", help=f"only these: {FAULTS}")
-    b.add_argument("--seed", type=int, default=0)
+    b.add_argument("--seed", type=decimal_int, default=0)
     b.add_argument("--json", action="store_true")
     b.set_defaults(func=run_bench_faults)
 

@@ -20,13 +20,14 @@ from typing import Any
 from app.cli.db_cmd import _add_db_option, _url, open_session_factory
 from app.cli.db_errors import database_errors
 from app.cli.errors import UsageError
+from app.cli.numbers import decimal_float, decimal_int
 from app.cli.output import print_json, print_table
 from engine.analysis import PushParams
 
 
 def add_parser(sub: Any) -> None:
     p = sub.add_parser("report", help="a session's PDF report (and CSV tables)")
-    p.add_argument("session_id", metavar="SESSION_ID", type=int)
+    p.add_argument("session_id", metavar="SESSION_ID", type=decimal_int)
     p.add_argument("--out", required=True, metavar="FILE.pdf", help="where to write the PDF")
     p.add_argument("--csv-dir", metavar="DIR", help="also write the tables as CSV + JSON here")
     p.add_argument(
@@ -34,7 +35,7 @@ def add_parser(sub: Any) -> None:
     )
     p.add_argument(
         "--power-threshold-w",
-        type=float,
+        type=decimal_float,
         default=PushParams().power_threshold_w,
         metavar="W",
         help=f"a push must reach this rim power (default {PushParams().power_threshold_w:g} W)",

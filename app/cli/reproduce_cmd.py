@@ -15,6 +15,7 @@ from pathlib import Path
 from typing import Any
 
 from app.cli.errors import UsageError
+from app.cli.numbers import decimal_float, decimal_int
 from app.cli.output import print_json, print_table, progress_bar
 from app.simulation import sim_rig_config
 from drivers.sim import SimRigDriver
@@ -55,8 +56,8 @@ def add_parser(sub: Any) -> None:
         help=f"directory for the PNG figures, created if missing (default ./{DEFAULT_OUT})",
     )
     p.add_argument("--json", action="store_true", help="one JSON object on stdout")
-    p.add_argument("--rate", type=float, metavar="HZ", help="loop rate (default 1000)")
-    p.add_argument("--seed", type=int, default=0, help="seed of the sim rig (default 0)")
+    p.add_argument("--rate", type=decimal_float, metavar="HZ", help="loop rate (default 1000)")
+    p.add_argument("--seed", type=decimal_int, default=0, help="seed of the sim rig (default 0)")
     p.set_defaults(func=run)
 
 

@@ -18,15 +18,16 @@ from pydantic import ValidationError
 
 from app.cli.db_errors import database_errors, database_problem
 from app.cli.errors import UsageError
+from app.cli.numbers import decimal_float, decimal_int
 
 
 def add_parser(sub: Any) -> None:
     p = sub.add_parser("serve", help="run the clinic web app and the engine")
     p.add_argument("--host", default="127.0.0.1", help="bind address (default loopback only)")
-    p.add_argument("--port", type=int, default=8000)
+    p.add_argument("--port", type=decimal_int, default=8000)
     p.add_argument("--rig", choices=["sim", "serial", "none"], default="sim")
     p.add_argument("--serial-port", metavar="URL", help="serial port or pyserial URL")
-    p.add_argument("--rate", type=float, default=1000.0, metavar="HZ", help="loop rate")
+    p.add_argument("--rate", type=decimal_float, default=1000.0, metavar="HZ", help="loop rate")
     p.add_argument("--db", metavar="URL", help="SQLAlchemy URL (default SQLite in --data-dir)")
     p.add_argument("--data-dir", type=Path, help="default ~/.local/share/wheelsim")
     p.add_argument("--demo", action="store_true", help="Quick start: demo login and session")

@@ -15,6 +15,7 @@ from typing import Any
 import numpy as np
 
 from app.cli.errors import UsageError
+from app.cli.numbers import decimal_float, decimal_int
 from app.cli.output import print_json, print_table, progress_bar
 from app.simulation import SimulationResult, simulate
 from engine.params import SimParams, with_overrides
@@ -58,8 +59,8 @@ def parse_overrides(items: list[str] | None) -> dict[str, str]:
 def add_common_options(p: argparse.ArgumentParser) -> None:
     p.add_argument("--mode", choices=["admittance", "paper"], help="haptic rendering scheme")
     p.add_argument("--controller", choices=["pid", "lqr"], help="roller speed controller")
-    p.add_argument("--rate", type=float, metavar="HZ", help="loop rate (default 1000)")
-    p.add_argument("--seed", type=int, default=0, help="seed of the sim rig and the rider")
+    p.add_argument("--rate", type=decimal_float, metavar="HZ", help="loop rate (default 1000)")
+    p.add_argument("--seed", type=decimal_int, default=0, help="seed of the sim rig and the rider")
     p.add_argument(
         "--set",
         action="append",
@@ -83,7 +84,9 @@ def add_parser(sub: Any) -> None:
     p = sub.add_parser("simulate", help="run a headless session on the simulated rig")
     p.add_argument("--scenario", default="flat_corridor", help="built-in name or a .json file")
     p.add_argument("--rider", help="built-in name or a .json file (default: the scenario's)")
-    p.add_argument("--duration", type=float, default=60.0, metavar="S", help="simulated seconds")
+    p.add_argument(
+        "--duration", type=decimal_float, default=60.0, metavar="S", help="simulated seconds"
+    )
     add_common_options(p)
     p.add_argument("--out", type=Path, metavar="FILE.csv", help="write the per-tick time series")
     p.add_argument("--json", action="store_true", help="one JSON object on stdout")

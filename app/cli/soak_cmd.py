@@ -11,14 +11,17 @@ import sys
 from typing import Any
 
 from app.cli.errors import UsageError
+from app.cli.numbers import decimal_float, decimal_int
 from app.cli.output import print_json, print_table
 
 
 def add_bench_parser(bsub: Any) -> None:
     b = bsub.add_parser("soak", help="N sessions in a row: spontaneous faults, with context")
     b.add_argument("--rig", choices=["sim", "serial"], default="sim")
-    b.add_argument("--sessions", type=int, default=10, metavar="N")
-    b.add_argument("--seconds", type=float, default=60.0, metavar="S", help="running, per session")
+    b.add_argument("--sessions", type=decimal_int, default=10, metavar="N")
+    b.add_argument(
+        "--seconds", type=decimal_float, default=60.0, metavar="S", help="running, per session"
+    )
     b.add_argument("--load", choices=["none", "web"], default="none")
     b.add_argument("--json", action="store_true")
     b.set_defaults(func=run_bench_soak)

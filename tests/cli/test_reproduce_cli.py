@@ -66,7 +66,6 @@ def test_json_rows_files_and_parameters(tmp_path: Path, capsys: pytest.CaptureFi
     ("argv", "message"),
     [
         (["--rate", "50"], "--rate: control.rate_hz = 50 is out of range"),
-        (["--rate", "nan"], "--rate must be a finite number"),
         (["--seed", "-1"], "--seed must be 0 or more"),
     ],
 )
@@ -75,6 +74,15 @@ def test_bad_arguments_are_usage_errors(tmp_path: Path, argv: list[str], message
     with pytest.raises(UsageError, match=message.replace("(", r"\(")) as exc:
         args.func(args)
     assert "\n" not in str(exc.value)
+
+
+def test_a_rate_that_is_not_a_plain_number_is_refused_by_the_parser(
+    tmp_path: Path, capsys: pytest.CaptureFixture[str]
+) -> None:
+    with pytest.raises(SystemExit) as exc:
+        parse(["reproduce", "--out", str(tmp_path), "--rate", "nan"])
+    assert exc.value.code == 2
+    assert "--rate: not a plain decimal number: 'nan'" in capsys.readouterr().err
 
 
 def test_out_that_is_a_file_is_a_usage_error(tmp_path: Path) -> None:
