@@ -24,6 +24,7 @@ from drivers.serial.protocol import (
     PROTOCOL_VERSION,
     SEQ_GAP,
     SEQ_OK,
+    SEQ_RESYNC,
     ST_ESTOP,
     ST_MOTORS_ON,
     Command,
@@ -120,6 +121,7 @@ class BoardModel:
                 "refused",
                 "watchdog_trips",
                 "stalls_not_counted",
+                "seq_resyncs",
             ),
             0,
         )
@@ -164,8 +166,13 @@ class BoardModel:
                 f"{len(cmd.setpoints_m)} set-points for {self.actuator_count} actuators",
             )
         verdict = self._host_seq.check(cmd.seq)
-        if verdict is not SEQ_OK and verdict is not SEQ_GAP:
-            self.counts["stale_commands"] += 1  # replayed or old: never applied
+        if verdict is SEQ_RESYNC:
+            # The host's numbering was lost (a forged or corrupt COMMAND far ahead, or a host
+            # that started over): act as on a watchdog trip, bridges off until it re-arms.
+            self.counts["seq_resyncs"] += 1
+            self._trip(now_s)
+        elif verdict is not SEQ_OK and verdict is not SEQ_GAP:
+            self.counts["stale_commands"] += 1  # replayed, old or far: never applied
             return None
         self.step(now_s)
         if self.watchdog_tripped:
@@ -224,15 +231,19 @@ class BoardModel:
             self.not_run_s += dt_s
             self.counts["stalls_not_counted"] += 1
 
+    def _trip(self, now_s: float) -> None:
+        """Bridges off, actuators hold, until the host re-arms (REARM_COMMANDS)."""
+        self.watchdog_tripped = True
+        self.tripped_at_s = now_s
+        self._rearm_count = 0
+        self._hold()
+
     def step(self, now_s: float) -> None:
         """Advance the plant and actuators to ``now_s`` and run the watchdog."""
         silent_s = now_s - self._last_cmd_s - self._not_run_s
         if self._armed and not self.watchdog_tripped and silent_s > self.watchdog_s:
-            self.watchdog_tripped = True
-            self.tripped_at_s = now_s
-            self._rearm_count = 0
             self.counts["watchdog_trips"] += 1
-            self._hold()
+            self._trip(now_s)
         self._apply_drive()
         last = self._t_s
         self._t_s = now_s

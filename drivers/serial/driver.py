@@ -28,9 +28,11 @@ from drivers.serial.protocol import (
     ERR_BAD_VERSION,
     ERROR_CODES,
     PROTOCOL_VERSION,
-    SEQ_DUPLICATE,
+    RESYNC_RUN,
+    SEQ_GAP,
     SEQ_MODULUS,
-    SEQ_OLD,
+    SEQ_OK,
+    SEQ_RESYNC,
     ST_ESTOP,
     ErrorFrame,
     FrameDecoder,
@@ -142,9 +144,11 @@ class SerialRigDriver:
                 "write_errors",
                 "read_errors",
                 "link_lost_events",
+                "time_resyncs",
             ),
             0,
         )
+        self._time_rejects = 0  # STATEs in a row refused for an older board time
         self._link_was_lost = False
         try:
             self._port: Any = serial.serial_for_url(
@@ -219,13 +223,21 @@ class SerialRigDriver:
     # --------------------------------------------------------------------- intake
     def _accept(self, state: State, now_s: float) -> None:
         verdict = self._tracker.check(state.seq)
-        if verdict is SEQ_DUPLICATE or verdict is SEQ_OLD:
-            self._counts["stale"] += 1
+        if verdict is not SEQ_OK and verdict is not SEQ_GAP and verdict is not SEQ_RESYNC:
+            self._counts["stale"] += 1  # duplicate, old or far: never acted on
             return
         prev = self._state
-        if prev is not None and state.board_time_us <= prev.board_time_us:
-            self._counts["stale"] += 1  # newer number, older sample: not trusted
-            return
+        older = prev is not None and state.board_time_us <= prev.board_time_us
+        if older and verdict is not SEQ_RESYNC:
+            # Newer number, older sample: not trusted — unless RESYNC_RUN come in a row,
+            # when the sample we hold is the odd one (a board clock that leapt, or a
+            # forged time) and holding on to it would stall the link for good.
+            self._time_rejects += 1
+            if self._time_rejects < RESYNC_RUN:
+                self._counts["stale"] += 1
+                return
+            self._counts["time_resyncs"] += 1
+        self._time_rejects = 0
         if len(state.positions_m) != self.actuator_count:
             self._counts["unexpected"] += 1
             return
@@ -410,5 +422,7 @@ class SerialRigDriver:
         out = self._decoder.counters()
         out["dropped_seq"] = self._tracker.dropped
         out["duplicates"] = self._tracker.duplicates
+        out["far_seq"] = self._tracker.far
+        out["seq_resyncs"] = self._tracker.resyncs
         out.update(self._counts)
         return out

@@ -17,11 +17,15 @@ from typing import NamedTuple
 
 from drivers.serial.framing import FrameError, seal, unseal
 from drivers.serial.sequence import (
+    MAX_JUMP,
+    RESYNC_RUN,
     SEQ_DUPLICATE,
+    SEQ_FAR,
     SEQ_GAP,
     SEQ_MODULUS,
     SEQ_OK,
     SEQ_OLD,
+    SEQ_RESYNC,
     SequenceTracker,
 )
 
@@ -366,14 +370,18 @@ __all__ = [
     "MAX_BODY_BYTES",
     "MAX_DETAIL_BYTES",
     "MAX_ENCODED_BYTES",
+    "MAX_JUMP",
     "MAX_POSITION_M",
     "MAX_TORQUE_NM",
     "PROTOCOL_VERSION",
+    "RESYNC_RUN",
     "SEQ_DUPLICATE",
+    "SEQ_FAR",
     "SEQ_GAP",
     "SEQ_MODULUS",
     "SEQ_OK",
     "SEQ_OLD",
+    "SEQ_RESYNC",
     "ST_ESTOP",
     "ST_MOTORS_ON",
     "T_COMMAND",

@@ -159,6 +159,30 @@ def test_command_before_hello_and_a_wrong_version_are_refused() -> None:
     assert b.handle(Hello(1, 9), 0.0) is not None and not b.session
 
 
+def test_a_forged_command_far_ahead_is_ignored_and_a_restarted_host_must_rearm() -> None:
+    from drivers.serial.protocol import RESYNC_RUN
+
+    b = board_in_session()
+    b.handle(cmd(500), 0.0)
+    assert b.handle(cmd(500 + 2**30, nm=9.0), 0.001) is None  # not applied, not adopted
+    assert b.echo_seq == 500 and b.counts["stale_commands"] == 1
+    b.handle(cmd(501, nm=4.0), 0.002)  # the genuine host goes on, applied as before
+    assert b.echo_seq == 501 and b.bridges_on and not b.watchdog_tripped
+    # A host that starts over at 1: ignored until RESYNC_RUN in a row count on, then the
+    # board treats it like a watchdog trip: bridges off until REARM_COMMANDS more.
+    t = 0.003
+    for k in range(RESYNC_RUN):
+        b.handle(cmd(1 + k), t)
+        t += 0.001
+    b.step(t)
+    assert b.counts["seq_resyncs"] == 1 and b.watchdog_tripped and b.echo_seq == 501
+    assert b.motor_torque_nm == (0.0, 0.0) and b.state(0).fault_code == 1
+    for k in range(REARM_COMMANDS):
+        b.handle(cmd(1 + RESYNC_RUN + k), t)
+        t += 0.001
+    assert not b.watchdog_tripped and b.bridges_on and b.echo_seq == RESYNC_RUN + REARM_COMMANDS
+
+
 # -------------------------------------------------------------------- end to end
 def until(
     d: SerialRigDriver,

@@ -220,3 +220,23 @@ def test_cobs_round_trip(data: bytes) -> None:
     enc = cobs_encode(data)
     assert 0 not in enc
     assert cobs_decode(enc) == data
+
+
+def test_a_far_jump_is_not_adopted_and_a_restarted_peer_is_resynced() -> None:
+    from drivers.serial.protocol import MAX_JUMP, RESYNC_RUN
+
+    t = SequenceTracker()
+    forged = 100 + 2**30  # a valid CRC, a number 2³⁰ ahead
+    assert [t.check(s) for s in (100, forged, 101, 102)] == ["ok", "far", "ok", "ok"]
+    assert t.check(102 + MAX_JUMP) == "gap"  # the largest gap still adopted
+    assert (t.far, t.last) == (1, 102 + MAX_JUMP)
+    # A peer that starts over at 1: old, old, … until RESYNC_RUN in a row count on.
+    verdicts = [t.check(s) for s in range(1, RESYNC_RUN + 2)]
+    assert verdicts == ["old"] * (RESYNC_RUN - 1) + ["resync", "ok"]
+    assert (t.resyncs, t.last) == (1, RESYNC_RUN + 1)
+    # Scattered replays never add up to a resync: each good frame breaks the run.
+    t = SequenceTracker()
+    seen = []
+    for s in range(1000, 1100):
+        seen += [t.check(s), t.check(s - 500)]
+    assert seen.count("resync") == 0 and t.last == 1099

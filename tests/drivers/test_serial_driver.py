@@ -175,7 +175,8 @@ def test_sample_times_follow_the_board_clock_to_the_microsecond(emu: BoardEmulat
     emu.stop()
     port = _ScriptedPort()
     d._port = port
-    seq0, board0_us = 1_000_000, 3_600_000_000
+    seq0 = (d._tracker.last or 0) + 1  # numbering goes on from the handshake's STATEs
+    board0_us = 3_600_000_000
     ticks = 2000
     times: list[float] = []
     boards: list[float] = []
@@ -199,4 +200,49 @@ def test_sample_times_follow_the_board_clock_to_the_microsecond(emu: BoardEmulat
     )
     jumped = d.read(90.0)  # the caller's clock jumped 40 s: the phase restarts from it
     assert jumped.t_s == pytest.approx(90.0, abs=1e-9)
+    d.close()
+
+
+def _state(seq: int, board_us: int, counts: int) -> bytes:
+    return encode_state(State(seq, 0, board_us, counts, counts, 0.0, 0.0, 0, 0, 0, 0, (0.0, 0.0)))
+
+
+def test_a_forged_state_far_ahead_does_not_break_the_link(emu: BoardEmulator) -> None:
+    """One STATE with a valid CRC and a seq 2³⁰ ahead used to be adopted, and every genuine
+    STATE after it was rejected as stale until restart. Now it is never adopted; a forged
+    board time far ahead, or a board that starts its numbering over, costs RESYNC_RUN
+    STATEs (longer than the host's 5-tick heartbeat: the session stops) and then the link
+    carries on by itself."""
+    from drivers.serial.protocol import RESYNC_RUN
+
+    d = SerialRigDriver(emu.path)
+    emu.stop()
+    port = _ScriptedPort()
+    d._port = port
+    seq = (d._tracker.last or 0) + 1
+    board_us = d.board_time_us + 1000
+    port.queued += _state(seq + 2**30, board_us, 777)  # forged: far ahead
+    for k in range(5):
+        port.queued += _state(seq + k, board_us + 1000 * k, k)
+        s = d.read(1.0 + 0.001 * k)
+        assert (s.seq, s.encoder_left_counts) == (seq + k, k)  # every genuine one is used
+    assert d.stats["far_seq"] == 1
+    # A forged time far ahead with the next seq is adopted once (the CRC is good) ...
+    seq, board_us = seq + 5, board_us + 5000
+    port.queued += _state(seq, board_us + 3_600_000_000, 555)
+    assert d.read(1.01).encoder_left_counts == 555
+    # ... the genuine ones after it look older and are refused, RESYNC_RUN − 1 of them ...
+    got = []
+    for k in range(1, RESYNC_RUN + 2):
+        port.queued += _state(seq + k, board_us + 1000 * k, k)
+        got.append(d.read(1.01 + 0.001 * k).encoder_left_counts)
+    assert got == [555] * (RESYNC_RUN - 1) + [RESYNC_RUN, RESYNC_RUN + 1]  # then taken again
+    assert d.stats["time_resyncs"] == 1
+    # A board that starts over at seq 1 with its clock at zero: resynced the same way.
+    got = []
+    for k in range(RESYNC_RUN + 1):
+        port.queued += _state(1 + k, 1000 * (k + 1), 100 + k)
+        got.append(d.read(1.1 + 0.001 * k).encoder_left_counts)
+    assert got == [RESYNC_RUN + 1] * (RESYNC_RUN - 1) + [100 + RESYNC_RUN - 1, 100 + RESYNC_RUN]
+    assert d.stats["seq_resyncs"] == 1
     d.close()
