@@ -113,6 +113,9 @@ def run_upgrade(args: argparse.Namespace) -> int:
     with database_errors(url):
         head = migrate.head_revision()
     before = None if _missing_sqlite_file(url) else _with_engine(url, migrate.current_revision)
+    if before is not None and not migrate.is_known_revision(before):
+        # Alembic would say only "Can't locate revision identified by …".
+        raise UsageError(migrate.unknown_revision_message(shown(url), before))
     with database_errors(url):
         migrate.upgrade(url)
     if before == head:

@@ -11,6 +11,7 @@ spoils an earlier one. Prints the headline figures (``--json``: as JSON).
 from __future__ import annotations
 
 import argparse
+import contextlib
 import json
 import os
 from collections.abc import Iterable
@@ -46,6 +47,8 @@ def add_parser(sub: Any) -> None:
 
 
 def _write_atomic(path: Path, parts: Iterable[bytes]) -> int:
+    """Write ``path`` whole or not at all; a file-system refusal names the file, not the
+    database (the caller reads the database meanwhile)."""
     tmp = path.with_name(f".{path.name}.part")
     size = 0
     try:
@@ -54,8 +57,13 @@ def _write_atomic(path: Path, parts: Iterable[bytes]) -> int:
                 fh.write(part)
                 size += len(part)
         os.replace(tmp, path)
+    except OSError as exc:
+        with contextlib.suppress(OSError):
+            tmp.unlink(missing_ok=True)
+        raise UsageError(f"cannot write {path}: {exc.strerror or exc}") from None
     except BaseException:
-        tmp.unlink(missing_ok=True)
+        with contextlib.suppress(OSError):
+            tmp.unlink(missing_ok=True)
         raise
     return size
 

@@ -103,6 +103,22 @@ def schema_diff(engine: Engine) -> list[Any]:
         return diff
 
 
+def is_known_revision(revision: str) -> bool:
+    """Whether this installation's migrations contain ``revision``."""
+    try:
+        return _script().get_revision(revision) is not None
+    except CommandError:
+        return False
+
+
+def unknown_revision_message(where: str, revision: str) -> str:
+    return (
+        f"database {where} is at revision {revision}, which this WheelSim does not know "
+        f"(written by a newer version?): use that version, or a new database and "
+        f"{UPGRADE_HINT}"
+    )
+
+
 def check_schema(engine: Engine) -> None:
     """Raise :class:`SchemaOutOfDate` unless the database is at :func:`head_revision`."""
     where = engine.url.render_as_string(hide_password=True)
@@ -118,16 +134,8 @@ def check_schema(engine: Engine) -> None:
                 f"`wheelsim db upgrade`): move it aside, then {UPGRADE_HINT}"
             )
         raise SchemaOutOfDate(f"database {where} has no schema yet: {UPGRADE_HINT}")
-    try:
-        known = _script().get_revision(current) is not None
-    except CommandError:
-        known = False
-    if not known:
-        raise SchemaOutOfDate(
-            f"database {where} is at revision {current}, which this WheelSim does not know "
-            f"(written by a newer version?): use that version, or a new database and "
-            f"{UPGRADE_HINT}"
-        )
+    if not is_known_revision(current):
+        raise SchemaOutOfDate(unknown_revision_message(where, current))
     raise SchemaOutOfDate(
         f"database {where} is at revision {current}, head is {head}: {UPGRADE_HINT}"
     )

@@ -114,10 +114,16 @@ def create_login_session(db: Session, user: User) -> tuple[LoginSession, str]:
     return login, token
 
 
-def end_login_session(db: Session, login: LoginSession) -> None:
-    """Close one login session (the caller commits)."""
+def end_login_session(db: Session, login: LoginSession, *, signed_out: bool = False) -> None:
+    """Close one login session (the caller commits).
+
+    ``signed_out``: ended on purpose (sign-out, a new login in the same browser, an admin),
+    not by the idle logoff; its CSRF token is wiped, which also ends the E-STOP grace
+    (``app.api.routes.control``) that only an idle screen beside the rig needs."""
     if login.ended_at is None:
         login.ended_at = utcnow()
+    if signed_out:
+        login.csrf_token = ""
 
 
 def end_user_sessions(db: Session, user_id: int, keep_id: int | None = None) -> int:
@@ -127,7 +133,7 @@ def end_user_sessions(db: Session, user_id: int, keep_id: int | None = None) -> 
     )
     if keep_id is not None:
         query = query.where(LoginSession.id != keep_id)
-    result = db.execute(query.values(ended_at=utcnow()))
+    result = db.execute(query.values(ended_at=utcnow(), csrf_token=""))  # no E-STOP grace
     return _rowcount(result)
 
 

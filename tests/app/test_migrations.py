@@ -196,6 +196,18 @@ def test_check_schema_refuses_an_unknown_revision(url: str, engine: Engine) -> N
         migrate.check_schema(engine)
 
 
+def test_cli_upgrade_of_a_newer_schema_explains_it(
+    url: str, engine: Engine, capsys: pytest.CaptureFixture[str]
+) -> None:
+    migrate.upgrade(url)
+    with engine.begin() as conn:
+        conn.exec_driver_sql("UPDATE alembic_version SET version_num = 'ffff9999'")
+    assert main(["db", "upgrade", "--db", url]) == 2
+    err = capsys.readouterr().err
+    assert "at revision ffff9999, which this WheelSim does not know" in err
+    assert "Can't locate" not in err and err.count("\n") == 1
+
+
 def test_check_schema_passes_at_head(url: str, engine: Engine) -> None:
     migrate.upgrade(url)
     migrate.check_schema(engine)

@@ -277,3 +277,19 @@ def test_cli_report_writes_pdf_and_tables(tmp_path: Path) -> None:
     assert main(["report", "999", "--out", str(out), "--db", url]) == 2
     assert main(["report", str(sid), "--out", str(tmp_path / "r.txt"), "--db", url]) == 2
     assert main(["report", str(sid), "--out", str(out), "--telemetry", "--db", url]) == 2
+
+
+def test_cli_report_that_cannot_be_written_blames_the_file(
+    tmp_path: Path, capsys: pytest.CaptureFixture[str]
+) -> None:
+    url = f"sqlite:///{tmp_path / 'clinic.db'}"
+    migrate.upgrade(url)
+    engine = make_engine(url)
+    sid = _record(make_session_factory(engine))
+    engine.dispose()
+    taken = tmp_path / "taken.pdf"
+    (taken / "inside").mkdir(parents=True)  # a directory where the PDF should go
+    assert main(["report", str(sid), "--out", str(taken), "--db", url]) == 2
+    err = capsys.readouterr().err
+    assert err == f"wheelsim report: cannot write {taken}: Is a directory\n"
+    assert not list(tmp_path.glob(".*.part"))

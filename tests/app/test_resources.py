@@ -264,6 +264,17 @@ def test_live_stream_refuses_another_origin_even_signed_in(
         assert closed.value.code == 4401
 
 
+def test_estop_has_no_grace_after_an_explicit_sign_out(
+    app_client: TestClient, staff: dict[str, str]
+) -> None:
+    cookie = app_client.cookies.get("wheelsim_session")
+    assert cookie and app_client.post("/api/estop", headers=staff).status_code == 503  # no rig
+    assert app_client.post("/api/auth/logout", headers=staff).status_code == 204
+    # A copy of the cookie, with the login's own CSRF token, no longer presses it.
+    app_client.cookies.set("wheelsim_session", cookie)
+    assert app_client.post("/api/estop", headers=staff).status_code == 401
+
+
 def test_estop_still_works_from_a_login_the_idle_logoff_ended(
     app_client: TestClient, staff: dict[str, str]
 ) -> None:

@@ -115,7 +115,7 @@ def _check_password(
     old_token = request.cookies.get(SESSION_COOKIE)
     previous = find_login_session(db, old_token) if old_token else None
     if previous is not None:
-        end_login_session(db, previous)
+        end_login_session(db, previous, signed_out=True)
     session, token = create_login_session(db, user)
     audit(db, user, "auth.login", "login_session", session.id, request=request)
     db.commit()
@@ -176,7 +176,7 @@ def logout(request: Request, response: Response, db: DbDep, services: ServicesDe
     if principal is not None and principal.login_session_id is not None:
         session = db.get(LoginSession, principal.login_session_id)
         if session is not None:
-            end_login_session(db, session)
+            end_login_session(db, session, signed_out=True)
             audit(db, principal.user, "auth.logout", "login_session", session.id, request=request)
             db.commit()
     response.delete_cookie(SESSION_COOKIE, **_cookie_flags(request, services))

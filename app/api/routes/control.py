@@ -20,7 +20,9 @@ from engine.codes import HAND_COMMAND_MAX_NM, HAND_COMMAND_MAX_S
 router = APIRouter(prefix="/api", tags=["control"], responses=errors(401, 409, 503))
 ESTOP_GRACE_S = 12 * 3600.0
 """A login signed off for inactivity still works the E-STOP this long (same browser, its
-CSRF token): a screen left idle beside the rig must stop it without a new sign-in."""
+CSRF token): a screen left idle beside the rig must stop it without a new sign-in. A login
+ended on purpose (sign-out, an admin) has no grace: its browser dropped the cookie, so only
+a copy of it could still press, and the sign-out wiped the CSRF token that would match."""
 
 
 def estop_user(request: Request, db: DbDep) -> User:
