@@ -257,12 +257,18 @@ def test_trends_cache_each_ended_session(
     assert pdf.status_code == 200 and pdf.content.startswith(b"%PDF-")
 
 
-def test_cli_report_writes_pdf_and_tables(tmp_path: Path) -> None:
+def _recorded_database(tmp_path: Path) -> tuple[str, int]:
+    """A clinic database file with one recorded session: its URL and the session's id."""
     url = f"sqlite:///{tmp_path / 'clinic.db'}"
     migrate.upgrade(url)
     engine = make_engine(url)
     sid = _record(make_session_factory(engine))
     engine.dispose()
+    return url, sid
+
+
+def test_cli_report_writes_pdf_and_tables(tmp_path: Path) -> None:
+    url, sid = _recorded_database(tmp_path)
     out = tmp_path / "r.pdf"
     code = main(
         ["report", str(sid), "--out", str(out), "--csv-dir", str(tmp_path), "--db", url, "--json"]
@@ -282,11 +288,7 @@ def test_cli_report_writes_pdf_and_tables(tmp_path: Path) -> None:
 def test_cli_report_that_cannot_be_written_blames_the_file(
     tmp_path: Path, capsys: pytest.CaptureFixture[str]
 ) -> None:
-    url = f"sqlite:///{tmp_path / 'clinic.db'}"
-    migrate.upgrade(url)
-    engine = make_engine(url)
-    sid = _record(make_session_factory(engine))
-    engine.dispose()
+    url, sid = _recorded_database(tmp_path)
     taken = tmp_path / "taken.pdf"
     (taken / "inside").mkdir(parents=True)  # a directory where the PDF should go
     assert main(["report", str(sid), "--out", str(taken), "--db", url]) == 2
