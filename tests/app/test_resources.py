@@ -230,7 +230,8 @@ def test_patient_search_wildcards_are_plain_characters(
     assert ids("/") == ["MRN/9"]  # the escape character is itself too
     assert ids("0%") == ["MRN/9"]
     bad = app_client.get("/api/patients", params={"q": "a\x00"})
-    assert bad.status_code == 422 and "control characters" in bad.json()["detail"]
+    assert bad.status_code == 422
+    assert bad.json()["detail"][0]["loc"] == ["query", "q"]  # FastAPI's own 422 shape
 
 
 def test_live_stream_closes_when_its_login_ends(

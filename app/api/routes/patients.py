@@ -43,17 +43,17 @@ def _commit_unique(db: DbDep, what: str) -> None:
 def list_patients(
     db: DbDep,
     _user: CurrentUser,
-    q: Annotated[str | None, Query(max_length=200, description="name or identifier")] = None,
+    q: Annotated[
+        str | None,
+        # No control characters: SQLite ends a LIKE pattern at NUL (matching everyone),
+        # PostgreSQL refuses one.
+        Query(max_length=200, pattern=r"^[^\x00-\x1f\x7f]*$", description="name or identifier"),
+    ] = None,
     limit: Annotated[int, Query(ge=1, le=500)] = 100,
     offset: Annotated[int, Query(ge=0, le=MAX_ID)] = 0,
 ) -> list[Patient]:
     stmt = select(Patient).order_by(Patient.full_name, Patient.id)
     if q:
-        if any(ord(ch) < 0x20 or ord(ch) == 0x7F for ch in q):
-            # SQLite ends a LIKE pattern at NUL (matching everyone); PostgreSQL refuses it.
-            raise HTTPException(
-                status.HTTP_422_UNPROCESSABLE_CONTENT, "q: control characters are not allowed"
-            )
         text = q.lower()
         # autoescape: % and _ in the query are the characters themselves, not wildcards.
         stmt = stmt.where(
