@@ -513,6 +513,24 @@ class LiveLoop:
             return self._phys_t_s + self.dt_s
         return (now_ns - self._t0_ns) * 1e-9
 
+    def _sample_age_s(self, t_s: float, now_ns: int, sample_t_s: float) -> float:
+        """How long before the renderer's estimate the sample was taken [s].
+
+        The renderer steps its observers and its virtual chair one period per tick, so its
+        estimate stands on the slot grid, not at the tick's wake-up. A tick on a board's rig
+        that woke late (0.2-0.9 ms every half second or so while an ordinary process had
+        the other core and the kernel's load balancing put work on this one) measured a
+        sample's age from the wake-up, and the observer took the lateness for motion:
+        v × 0.5 ms is 1 mm at 2 m/s, a speed dip of 0.05 m/s in one tick and a force
+        spike the other way on the next, short tick; a few of them in half a second latched
+        `instability` (serial fault rows, one core kept busy). On the slot grid the age is
+        the wake-up's less the lateness. The sim rig (simulated time) is dated by its slot
+        already."""
+        if self._simulated_time:
+            return t_s - sample_t_s
+        late_s = max(0, now_ns - self._deadline_ns) * 1e-9
+        return t_s - late_s - sample_t_s
+
     def _orphaned(self, t_s: float) -> bool:
         """True once the app is gone and it is time to leave (see ORPHAN_EXIT_S)."""
         if os.getppid() == self.parent_pid:
@@ -561,7 +579,7 @@ class LiveLoop:
                 self._resync(renderer, sensors)
             # The sample's age at this tick (a serial board's sample time is its own; the
             # sim rig's is the tick's: 0).
-            proposed = renderer.update(sensors, t_s - sensors.t_s)
+            proposed = renderer.update(sensors, self._sample_age_s(t_s, now_ns, sensors.t_s))
             if platform is not None:
                 proposed = motor_command(proposed[0], proposed[1], platform.update(renderer.chair))
                 if platform.warning:  # the first clipped target of the session

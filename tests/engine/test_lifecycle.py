@@ -156,3 +156,43 @@ def test_a_rig_on_its_own_clock_dates_a_tick_when_it_runs(harness: LoopHarness) 
     assert loop._tick_time_s(late_wake_ns) == pytest.approx(0.002)
     loop._simulated_time = False
     assert loop._tick_time_s(late_wake_ns) == pytest.approx(0.0073)
+
+
+def test_a_late_tick_on_a_board_dates_its_sample_on_the_slot_grid(harness: LoopHarness) -> None:
+    """The renderer steps one period per tick, so its estimate stands on the slot grid:
+    a sample's age is measured from the slot, not from a late wake-up."""
+    loop = harness.loop
+    loop._t0_ns, loop._deadline_ns = 0, 7_000_000  # the 7th slot, woken 0.55 ms late
+    assert loop._sample_age_s(0.00755, 7_550_000, 0.0073) == pytest.approx(0.00025)  # sim
+    loop._simulated_time = False
+    assert loop._sample_age_s(0.00755, 7_550_000, 0.0073) == pytest.approx(-0.0003)
+    assert loop._sample_age_s(0.00699, 6_990_000, 0.0068) == pytest.approx(0.00019)  # early
+
+
+def test_the_observer_holds_a_steady_speed_through_a_late_tick() -> None:
+    """Why: a rim at a steady 2 m/s, sampled on a board's clock; one tick wakes 0.55 ms late.
+    Its age taken from the wake-up reads the lateness as motion — the speed estimate dips by
+    tens of mm/s, the force estimate swings by tens of N (the instability seen with one
+    core kept busy); taken from the slot, the estimate does not move."""
+    from engine.control_design import design_force_observer
+    from engine.observer import RimForceObserver, RimModel
+
+    dt, v = 0.001, 2.0
+    model = RimModel(mass_kg=50.0, coulomb_n=0.0, viscous_nspm=0.0)
+    swings = {}
+    for dating in ("wake", "slot"):
+        obs = RimForceObserver(model, design_force_observer(50.0, dt, 20.0), dt)
+        obs.reset(0.0, v)
+        worst_v = worst_f = 0.0
+        for k in range(1, 200):
+            late_s = 0.00055 if k == 100 else 0.0
+            sample_t = k * dt + late_s - 0.0003  # the board sampled 0.3 ms before the read
+            wake_t = k * dt + late_s
+            age = wake_t - sample_t if dating == "wake" else k * dt - sample_t
+            obs.update(v * sample_t, 0.0, age)
+            if k > 50:
+                worst_v = max(worst_v, abs(obs.speed_mps - v))
+                worst_f = max(worst_f, abs(obs.hand_force_n))
+        swings[dating] = (worst_v, worst_f)
+    assert swings["slot"][0] < 1e-6 and swings["slot"][1] < 1e-3
+    assert swings["wake"][0] > 0.01 and swings["wake"][1] > 5.0  # what the busy core met
