@@ -1,8 +1,9 @@
 """``wheelsim bench soak``: consecutive sessions, each arm → calibrate → home → run → stop.
 
 A clinic's day in minutes: one engine process (as the app keeps it), N sessions one after
-the other, each run for S seconds with the virtual rider (sim rig) or a steady 5 N·m hand
-push on both rims (the serial rig against the board emulator in its own process).
+the other, each run for S seconds with the virtual rider (sim rig) or a 5 N·m hand push on
+both rims that stops above 1.5 m/s and starts again below 1.0 m/s (the serial rig against
+the board emulator in its own process).
 This is the engine alone, driven as the app drives it (:class:`EngineHandle`); with
 ``--load web`` the sessions go through the clinic app itself under a clinic's load instead
 (:mod:`app.bench_soak_app`).
@@ -29,7 +30,13 @@ from app.fault_bench import (
     clear_fault_when_quiet,
     wait_state,
 )
-from engine.codes import STATE_CODES
+from engine.codes import STATE_CODES, TELEMETRY_FIELDS
+
+CRUISE_MPS = (1.0, 1.5)
+"""The serial rig's hand pushes below the first speed and coasts above the second."""
+# drain_telemetry's rows are (seq, *TELEMETRY_FIELDS).
+_SPEED_LEFT = 1 + TELEMETRY_FIELDS.index("speed_left_mps")
+_SPEED_RIGHT = 1 + TELEMETRY_FIELDS.index("speed_right_mps")
 
 
 @dataclass
@@ -85,9 +92,20 @@ def _run_one(
     end = t_run + seconds
     running = STATE_CODES["running"]
     seen_running = False
+    pushing = board is not None
     while time.monotonic() < end:
         handle.beat()
-        handle.channel.drain_telemetry()  # as a live page would; keeps the ring current
+        rows = handle.channel.drain_telemetry()  # as a live page would; keeps the ring current
+        if board is not None and rows:
+            # A rider who pushes up to a brisk walk and coasts down again: a steady push
+            # for a minute would pass the 4 m/s speed limit (a real fault) within 10 s.
+            speed = 0.5 * (rows[-1][_SPEED_LEFT] + rows[-1][_SPEED_RIGHT])
+            if pushing and speed > CRUISE_MPS[1]:
+                board.call("hand", 0.0, 0.0)
+                pushing = False
+            elif not pushing and speed < CRUISE_MPS[0]:
+                board.call("hand", PUSH_NM, PUSH_NM)
+                pushing = True
         st = handle.status()
         if st.state == running:
             seen_running = True
@@ -116,6 +134,14 @@ def _settle(handle: EngineHandle) -> None:
     else:
         handle.command("stop", authorised=True)
     deadline = time.monotonic() + 10.0
+    # A stopped session ends "finished"; the next arm needs idle, as the app's reset gives.
+    while time.monotonic() < deadline and handle.status().state != STATE_CODES["finished"]:
+        if handle.status().state == STATE_CODES["idle"]:
+            break
+        handle.beat()
+        time.sleep(0.05)
+    if handle.status().state == STATE_CODES["finished"]:
+        handle.command("reset", authorised=True)
     while time.monotonic() < deadline and handle.status().state != STATE_CODES["idle"]:
         handle.beat()
         time.sleep(0.05)
