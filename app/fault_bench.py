@@ -299,6 +299,12 @@ class Watch:
     def wait(self, seconds: float) -> None:
         self.run_until(lambda: False, seconds)
 
+    def engine_clock_offset_ns(self) -> float:
+        """The engine loop's time zero on CLOCK_MONOTONIC [ns], on a rig on its own clock
+        (a tick's ``t_s`` is its wake-up since the loop started): the least (seen − t_s)
+        over every sample, i.e. the reader's best case, within about its polling period."""
+        return min(seen - row[_T] * 1e9 for seen, row in self.rows)
+
     def after(self, t_ns: int) -> list[tuple[int, tuple[float, ...]]]:
         return [(s, r) for s, r in self.rows if s >= t_ns]
 
@@ -521,13 +527,22 @@ def _fault_row(name: str, s: Session, inj_ns: int, bound_ms: float) -> FaultRow:
         return row
     seen_ns, frow = rows[i]
     row.code = fault_name(frow) or state_name(frow)
-    row.detected_ms = (seen_ns - inj_ns) * 1e-6
+    # On the serial rig each tick is dated on CLOCK_MONOTONIC by the engine itself; a
+    # sample's "seen" time adds the bench's own lag, which on a busy machine (this process
+    # is an ordinary one) reached 7 ms for a fault the engine had met in one tick.
+    offset = s.watch.engine_clock_offset_ns() if s.board is not None else None
+
+    def when_ns(k: int) -> float:
+        return rows[k][0] if offset is None else rows[k][1][_T] * 1e9 + offset
+
+    row.detected_ms = (when_ns(i) - inj_ns) * 1e-6
     row.counts["detected_ticks"] = int(frow[_SEQ] - rows[0][1][_SEQ]) if rows else 0
+    row.counts["seen_by_bench_ms"] = round((seen_ns - inj_ns) * 1e-6, 3)
     z = _zero_for_good(rows, i)
     if z is None:
         row.notes.append("commanded torque never stayed at zero")
         return row
-    row.safe_ms = (rows[z][0] - inj_ns) * 1e-6
+    row.safe_ms = (when_ns(z) - inj_ns) * 1e-6
     row.counts["zero_after_fault_ticks"] = int(rows[z][1][_SEQ] - frow[_SEQ])
     expected = EXPECTED_CODES.get(name, ())
     code_ok = not expected or row.code in expected
