@@ -3,8 +3,9 @@
 from __future__ import annotations
 
 import datetime as dt
+from typing import Annotated
 
-from pydantic import BaseModel, ConfigDict, Field, StrictFloat
+from pydantic import AfterValidator, BaseModel, ConfigDict, Field, StrictFloat
 
 from app.schemas.common import IsoDate, omittable
 
@@ -67,7 +68,27 @@ class PatientBase(BaseModel):
     notes: str = Field("", max_length=10000, examples=["T10 complete SCI; trains twice a week"])
 
 
+EARLIEST_BIRTH_DATE = dt.date(1900, 1, 1)
+
+
+def _plausible_birth_date(value: dt.date) -> dt.date:
+    # Today in the latest time zone on Earth (UTC+14): a birth date entered late at night
+    # further west is never refused as "in the future".
+    today = (dt.datetime.now(dt.UTC) + dt.timedelta(hours=14)).date()
+    if value > today:
+        raise ValueError(f"{value.isoformat()} is in the future")
+    if value < EARLIEST_BIRTH_DATE:
+        raise ValueError(f"{value.isoformat()} is before {EARLIEST_BIRTH_DATE.isoformat()}")
+    return value
+
+
+BirthDate = Annotated[IsoDate, AfterValidator(_plausible_birth_date)]
+"""A birth date as entered: not in the future, not before 1900 (stored rows are not
+re-checked when read)."""
+
+
 class PatientCreate(PatientBase):
+    birth_date: BirthDate | None = Field(None, examples=["1984-03-02"])
     wheelchairs: list[WheelchairCreate] = Field(default_factory=list, max_length=10)
 
 
@@ -76,7 +97,7 @@ class PatientUpdate(BaseModel):
 
     identifier: str = omittable(min_length=1, max_length=64, pattern=r"^[A-Za-z0-9._/-]+$")
     full_name: str = omittable(min_length=1, max_length=200)
-    birth_date: IsoDate | None = None
+    birth_date: BirthDate | None = None
     body_mass_kg: StrictFloat = omittable(ge=10.0, le=300.0)
     notes: str = omittable(max_length=10000)
 

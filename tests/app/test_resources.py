@@ -211,6 +211,23 @@ def test_every_change_is_audited(app_client: TestClient, staff: dict[str, str]) 
     assert ("clara", "patient.update", str(p["id"])) in actions
 
 
+def test_a_birth_date_in_the_future_or_before_1900_is_refused(
+    app_client: TestClient, staff: dict[str, str]
+) -> None:
+    import datetime as dt
+
+    soon = (dt.datetime.now(dt.UTC) + dt.timedelta(days=2)).date().isoformat()
+    for bad, why in ((soon, "is in the future"), ("1899-12-31", "is before 1900-01-01")):
+        r = app_client.post("/api/patients", headers=staff, json={**PATIENT, "birth_date": bad})
+        assert r.status_code == 422, r.text
+        (err,) = r.json()["detail"]
+        assert err["loc"] == ["body", "birth_date"] and why in err["msg"]
+    today = dt.datetime.now(dt.UTC).date().isoformat()
+    p = _patient(app_client, staff, birth_date=today)
+    r = app_client.patch(f"/api/patients/{p['id']}", headers=staff, json={"birth_date": soon})
+    assert r.status_code == 422 and "is in the future" in r.json()["detail"][0]["msg"]
+
+
 def test_patient_search_wildcards_are_plain_characters(
     app_client: TestClient, staff: dict[str, str]
 ) -> None:
