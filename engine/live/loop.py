@@ -55,6 +55,9 @@ ORPHAN_EXIT_S = (2.0, 10.0)
 """With the app process gone: leave once the motors are safe and ≥ 2 s have passed (the
 heartbeat timeout has braked the rollers by then), at the latest after 10 s."""
 OVERRUN_LOG_MAX = 100
+MAX_CATCH_UP_SLOTS = 100
+"""Skipped slots a board rig's renderer steps over by its model (100 ms); a longer blind
+spell is left for the per-tick checks to judge."""
 TEST_STALL_MAX_TICKS = 10_000
 TEST_STALL_MAX_MS = 20.0
 
@@ -205,6 +208,9 @@ class LiveLoop:
         self._hand = (0.0, 0.0)
         self._hand_until_s = -1.0
         self._overrun = False
+        self._skipped_slots = 0
+        """Slots the loop skipped before this tick (a tick that overran a whole period)."""
+        self._last_render_sensors: RigSensors | None = None
         self._t0_ns = 0
         self._speed = (0.0, 0.0)
         """Encoder speed estimate [m/s] for the ticks the renderer does not run (a braking
@@ -450,6 +456,7 @@ class LiveLoop:
             # (a board) kept moving, so its ticks are dated when they run.
             self._phys_t_s = self._tick_time_s(now)
             self._tick(self._phys_t_s, now)
+            self._skipped_slots = 0  # consumed by this tick
             if self._stall_ticks:  # test hook (off unless test_hooks): an overrunning tick
                 self._stall_ticks -= 1
                 spin_until = time.monotonic_ns() + self._stall_ns
@@ -467,6 +474,7 @@ class LiveLoop:
                 if after > self._deadline_ns + period:
                     missed = (after - self._deadline_ns) // period
                     self._deadline_ns += missed * period
+                    self._skipped_slots = int(missed)
             else:
                 if overrun_run >= 3 and len(self.overrun_runs) < OVERRUN_LOG_MAX:
                     self.overrun_runs.append(
@@ -575,11 +583,19 @@ class LiveLoop:
             )
             chair = None
         elif state == "running" and renderer is not None:
-            if sup.needs_resync:
+            resynced = sup.needs_resync
+            if resynced:
                 self._resync(renderer, sensors)
-            # The sample's age at this tick (a serial board's sample time is its own; the
-            # sim rig's is the tick's: 0).
+            skipped = 0 if resynced else self._skipped_slots
+            last = self._last_render_sensors
+            if skipped and last is not None and not self._simulated_time:
+                # The board's rollers kept turning through the skipped slots: step the
+                # model over them (the last sample again: predicted, not measured), so the
+                # estimate stands on this tick's slot (see _sample_age_s).
+                for _ in range(min(skipped, MAX_CATCH_UP_SLOTS)):
+                    renderer.update(last, 0.0)
             proposed = renderer.update(sensors, self._sample_age_s(t_s, now_ns, sensors.t_s))
+            self._last_render_sensors = sensors
             if platform is not None:
                 proposed = motor_command(proposed[0], proposed[1], platform.update(renderer.chair))
                 if platform.warning:  # the first clipped target of the session
@@ -591,6 +607,8 @@ class LiveLoop:
             proposed = motor_command(0.0, 0.0)
             speed_l, speed_r = self._speed
             chair = None
+        if chair is None:
+            self._last_render_sensors = None  # the next rendered tick starts afresh
         hb_counter, hb_ns = self.channel.app_heartbeat()
         hb_age = (now_ns - hb_ns) * 1e-9 if hb_counter > 0 else 0.0
         pitch = math.asin(chair.sin_pitch) if chair is not None else 0.0

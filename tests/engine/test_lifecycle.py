@@ -196,3 +196,45 @@ def test_the_observer_holds_a_steady_speed_through_a_late_tick() -> None:
         swings[dating] = (worst_v, worst_f)
     assert swings["slot"][0] < 1e-6 and swings["slot"][1] < 1e-3
     assert swings["wake"][0] > 0.01 and swings["wake"][1] > 5.0  # what the busy core met
+
+
+class _CountingRenderer:
+    """Delegates to the session's renderer and logs each update's sample seq and age."""
+
+    def __init__(self, inner: Any) -> None:
+        self._inner = inner
+        self.calls: list[tuple[int, float]] = []
+
+    def update(self, sensors: RigSensors, age_s: float) -> RigCommand:
+        self.calls.append((int(sensors.seq), age_s))
+        result: RigCommand = self._inner.update(sensors, age_s)
+        return result
+
+    def __getattr__(self, name: str) -> Any:
+        return getattr(self._inner, name)
+
+
+def test_skipped_slots_on_a_board_are_stepped_over_by_the_model(harness: LoopHarness) -> None:
+    """A tick that overran whole periods made the loop skip slots; the renderer, one period
+    per tick, fell behind the board's rollers by them. Each skipped slot is now one update
+    with the last sample again (the model alone), then this tick's sample."""
+    harness.command("arm")
+    harness.until("ready")
+    harness.command("start")
+    harness.until("running")
+    harness.tick(5)
+    loop = harness.loop
+    counting = _CountingRenderer(loop.session.renderer)
+    loop.session.renderer = counting
+    loop._simulated_time = False  # as on the serial rig
+    harness.tick()
+    before = counting.calls[-1][0]
+    loop._skipped_slots = 4
+    harness.tick()
+    loop._skipped_slots = 0
+    assert [seq for seq, _ in counting.calls[-5:-1]] == [before] * 4  # predicted only
+    assert counting.calls[-1][0] != before  # then the fresh sample
+    assert all(age == 0.0 for _, age in counting.calls[-5:-1])
+    harness.tick()
+    assert len(counting.calls) == 1 + 5 + 1  # no catch-up without a skip
+    assert harness.sup.state == "running"
