@@ -247,6 +247,9 @@ SEMANTIC_422 = {
     "PUT /api/scenarios/{scenario_id}",
     # `to` before `from` is a 422 no JSON Schema can express.
     "GET /api/sessions/{session_id}/telemetry",
+    # A birth date after today or before 1900: a date's format has no bounds in JSON Schema.
+    "POST /api/patients",
+    "PATCH /api/patients/{patient_id}",
 }
 """Operations where a schema-valid request may fairly be refused (positive_data_acceptance
 would call every such 422 a bug)."""
