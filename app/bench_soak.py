@@ -134,15 +134,10 @@ def _settle(handle: EngineHandle) -> None:
     else:
         handle.command("stop", authorised=True)
     deadline = time.monotonic() + 10.0
-    # A stopped session ends "finished"; the next arm needs idle, as the app's reset gives.
-    while time.monotonic() < deadline and handle.status().state != STATE_CODES["finished"]:
-        if handle.status().state == STATE_CODES["idle"]:
-            break
-        handle.beat()
-        time.sleep(0.05)
-    if handle.status().state == STATE_CODES["finished"]:
-        handle.command("reset", authorised=True)
-    while time.monotonic() < deadline and handle.status().state != STATE_CODES["idle"]:
+    idle, finished = STATE_CODES["idle"], STATE_CODES["finished"]
+    while time.monotonic() < deadline and (state_code := handle.status().state) != idle:
+        if state_code == finished:  # a stopped session ends here; arm needs idle (reset)
+            handle.command("reset", authorised=True)
         handle.beat()
         time.sleep(0.05)
     time.sleep(1.0)  # the rollers coast down before the next arm

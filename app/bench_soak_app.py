@@ -221,6 +221,25 @@ def _one_session(
     return rec, sid
 
 
+def session_body(
+    http: httpx.Client, headers: dict[str, str], identifier: str, rider: str | None
+) -> dict[str, Any]:
+    """Create a patient ``identifier`` with one wheelchair; the body of a session for it on
+    :data:`SCENARIO`, scheduled now, with ``rider`` (None: the patient pushes)."""
+    scenarios = _ok(http.get("/api/scenarios"), "list scenarios")
+    patient = _ok(
+        http.post("/api/patients", json=patient_body(identifier), headers=headers),
+        "create patient",
+    )
+    return {
+        "patient_id": patient["id"],
+        "wheelchair_id": patient["wheelchairs"][0]["id"],
+        "scenario_id": next(s["id"] for s in scenarios if s["name"] == SCENARIO),
+        "scheduled_at": dt.datetime.now(dt.UTC).strftime("%Y-%m-%dT%H:%M:%SZ"),
+        "rider": rider,
+    }
+
+
 def run_app_soak(
     rig: str, sessions: int, seconds: float, progress: Callable[[SoakSession], None] | None
 ) -> dict[str, Any]:
@@ -245,26 +264,16 @@ def run_app_soak(
                         http.post("/api/auth/tokens", json={"name": "soak"}, headers=headers),
                         "create API token",
                     )["token"]
-                    scenarios = _ok(http.get("/api/scenarios"), "list scenarios")
-                    scenario_id = next(s["id"] for s in scenarios if s["name"] == SCENARIO)
-                    patient = _ok(
-                        http.post("/api/patients", json=patient_body("SOAK-1"), headers=headers),
-                        "create patient",
+                    body = session_body(
+                        http, headers, "SOAK-1", "steady" if board is None else None
                     )
-                    body = {
-                        "patient_id": patient["id"],
-                        "wheelchair_id": patient["wheelchairs"][0]["id"],
-                        "scenario_id": scenario_id,
-                        "scheduled_at": dt.datetime.now(dt.UTC).strftime("%Y-%m-%dT%H:%M:%SZ"),
-                        "rider": "steady" if board is None else None,
-                    }
                     # The API clients read a session of their own (created, never run).
                     first = _ok(http.post("/api/sessions", json=body, headers=headers), "session")
                     load = ClinicLoad(
                         server.base_url,
                         password,
                         token,
-                        LoadTarget(server.base_url, int(first["id"]), int(patient["id"])),
+                        LoadTarget(server.base_url, int(first["id"]), int(body["patient_id"])),
                     )
                     load.start()
                     try:

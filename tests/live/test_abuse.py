@@ -9,7 +9,6 @@ be a 5xx, and ``/api/health`` must answer within 1 s throughout. The figures are
 
 from __future__ import annotations
 
-import datetime as dt
 import json
 import statistics
 import threading
@@ -23,6 +22,7 @@ import pytest
 from app.bench_api import BENCH_USER, _login, _ok
 from app.bench_api_client import patient_body
 from app.bench_api_server import ServerUnderTest, bench_database
+from app.bench_soak_app import session_body
 
 ABUSE_S = 30.0
 HEALTH_LIMIT_S = 1.0
@@ -104,18 +104,7 @@ def test_abuse_does_not_stop_a_running_session() -> None:
                     http.post("/api/auth/tokens", json={"name": "abuse"}, headers=headers),
                     "token",
                 )["token"]
-                scenarios = _ok(http.get("/api/scenarios"), "scenarios")
-                patient = _ok(
-                    http.post("/api/patients", json=patient_body("RUN-1"), headers=headers),
-                    "patient",
-                )
-                body = {
-                    "patient_id": patient["id"],
-                    "wheelchair_id": patient["wheelchairs"][0]["id"],
-                    "scenario_id": next(s["id"] for s in scenarios if s["name"] == "mixed_course"),
-                    "scheduled_at": dt.datetime.now(dt.UTC).strftime("%Y-%m-%dT%H:%M:%SZ"),
-                    "rider": "steady",
-                }
+                body = session_body(http, headers, "RUN-1", "steady")  # mixed_course
                 sid = _ok(http.post("/api/sessions", json=body, headers=headers), "session")["id"]
                 _ok(http.post(f"/api/sessions/{sid}/start", headers=headers), "start")
                 deadline = time.monotonic() + 60.0
